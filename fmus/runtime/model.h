@@ -12,7 +12,7 @@
  * table) and "model_vars.c" (the ModelInfo of this model).  A model includes
  * "model_vars.h" and reads/writes m->r[R_theta_p] and so on.
  *
- * Every model defines the five functions declared at the end of this file.
+ * Every model defines the four functions declared at the end of this file.
  */
 #ifndef EXO_MODEL_H
 #define EXO_MODEL_H
@@ -73,6 +73,7 @@ typedef struct {
     const size_t *state_index;         /* r-index of each continuous state */
     const size_t *derivative_index;    /* r-index of each state derivative */
     size_t n_event_indicators;
+    const size_t *event_indicator_index; /* r-index of each event indicator variable */
     /* r-indices of the runtime's own Co-Simulation solver parameters (appended to every
        manifest by codegen): relative tolerance, absolute tolerance, maximum step. */
     size_t idx_cs_rtol, idx_cs_atol, idx_cs_max_step;
@@ -93,13 +94,11 @@ void model_initialize(ModelData *m);
 int model_validate(const ModelData *m, char *msg, size_t len);
 
 /* The equations: from m->time, states, inputs and parameters compute every state
-   derivative, output and local variable.  Must be a pure function of that data
-   (the runtime calls it at perturbed states for directional derivatives). */
+   derivative, output and local variable, event indicators included (variables
+   marked event_indicator in the manifest; a sign change of one is a state event).
+   Must be a pure function of that data (the runtime calls it at perturbed states
+   for directional derivatives). */
 void model_evaluate(ModelData *m);
-
-/* Event indicators z[0 .. n_event_indicators-1], evaluated after model_evaluate.
-   A sign change of z[k] is a state event. */
-void model_event_indicators(const ModelData *m, double *z);
 
 /* Discrete update at an event (state event or a change of a discrete input).
    Return true when continuous states were changed (re-initialised). */
