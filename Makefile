@@ -1,0 +1,31 @@
+# Entry points.  Every target sets up first (idempotent, see tools/setup.sh).
+VENV   := .venv
+EXO    := $(VENV)/bin/exo
+PYTEST := $(VENV)/bin/pytest
+
+.PHONY: setup fmus demo test test-fast bench lint clean
+
+setup:
+	@bash tools/setup.sh
+
+fmus: setup
+	$(EXO) build fmus
+
+demo: fmus
+	$(EXO) demo --out build/demo
+
+test: fmus
+	$(PYTEST) -q
+
+# Local runs: skip the tests marked slow (CI runs them all).
+test-fast: fmus
+	$(PYTEST) -q -m "not slow"
+
+bench: fmus
+	$(VENV)/bin/python bench/bench_fmu.py
+
+lint: setup
+	$(VENV)/bin/ruff check codegen orchestrator tests bench
+
+clean:
+	rm -rf build

@@ -1,0 +1,63 @@
+"""The ``exo`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from orchestrator.paths import BUILD_DIR
+
+
+def _build_fmus(args: argparse.Namespace) -> int:
+    from codegen.build import build_fmus
+
+    built = build_fmus(args.models or None, out=Path(args.out), force=args.force)
+    for p in built:
+        print(p)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from orchestrator import experiments
+
+    out = Path(args.out)
+    print(f"exo demo: running the section 3.2.3 experiments into {out}")
+    metrics = experiments.run_all(out, fmi_version=args.fmi_version)
+    for key in sorted(metrics):
+        print(f"  {key:50s} {metrics[key]: .6g}")
+    print(f"exo demo: results (Parquet, CSV, metrics.json) and plots (PNG) are in {out.resolve()}")
+    print(f"exo demo: figure {(out / 'section_3_2_3.png').resolve()}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="exo", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    build = sub.add_parser("build", help="build artefacts")
+    build_sub = build.add_subparsers(dest="what", required=True)
+    fmus = build_sub.add_parser("fmus", help="generate, compile and zip the model FMUs")
+    fmus.add_argument("models", nargs="*", help="model names (default: all)")
+    fmus.add_argument("--out", default=str(BUILD_DIR), help="build directory")
+    fmus.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    fmus.set_defaults(func=_build_fmus)
+
+    demo = sub.add_parser("demo", help="run the default demo")
+    demo.add_argument("--out", default=str(BUILD_DIR / "demo"), help="output directory")
+    demo.add_argument("--fmi-version", choices=("2", "3"), default="2")
+    demo.set_defaults(func=_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (FileNotFoundError, ValueError, RuntimeError) as exc:
+        print(f"exo: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""The model-verification experiments of thesis section 3.2.3 (Fig. 3.8).
+
+Free vibrations: the exoskeleton is held, its forearm moved to an angle and released; the
+worm gear holds the motor side (self-locking), so the link oscillates on the VSM spring
+under gravity.  Motor input: a constant current step into the motor, u = 0.25 A with
+M = 0 kg and u = 1 A with M = 1.1 kg.  The release angle and the durations are not given
+in the thesis (Fig. 3.8 only shows them); the values below are assumptions chosen to show
+the same behaviour.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import read_model_description
+
+from orchestrator import results
+from orchestrator.fmu import Run, simulate
+from orchestrator.metrics import oscillation_frequency
+from orchestrator.paths import fmu_path
+
+PLANT = "ExoskeletonPlant"
+OUTPUTS = ("theta_p", "omega_p", "theta_m", "omega_m", "theta_d", "tau_vsm", "k_vsm")
+
+# Assumption (not in the thesis): release angle of the free-vibration tests.
+RELEASE_ANGLE = 0.4  # rad
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    title: str
+    stop_time: float
+    start_values: dict[str, Any] = field(default_factory=dict)
+    inputs: tuple[tuple[float, dict[str, float]], ...] = ()
+
+
+EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("free_vibration_M0", "Free vibrations, M = 0 kg", 3.0,
+               {"M": 0.0, "theta_p0": RELEASE_ANGLE}),
+    Experiment("free_vibration_M1.1", "Free vibrations, M = 1.1 kg", 3.0,
+               {"M": 1.1, "theta_p0": RELEASE_ANGLE}),
+    Experiment("motor_input_M0_0.25A", "Motor input u = 0.25 A, M = 0 kg", 1.5,
+               {"M": 0.0, "input_mode": 1}, ((0.0, {"i_cmd": 0.25}),)),
+    Experiment("motor_input_M1.1_1A", "Motor input u = 1 A, M = 1.1 kg", 1.5,
+               {"M": 1.1, "input_mode": 1}, ((0.0, {"i_cmd": 1.0}),)),
+)
+
+
+def linear_free_vibration_frequency(fmu: Path, payload: float) -> float:
+    """Undamped natural frequency (Hz) of the link on the VSM with the motor side locked.
+
+    Linearising Eq. 3.14 about theta_p = 0 with theta_m fixed (self-locking worm gear):
+    (J_p + M l_M^2) theta_p'' = -(k_vsm(0) + (m_p l_p + M l_M) g) theta_p.
+    Parameter values are read from the FMU's own model description, so this follows
+    whatever defaults the FMU carries.
+    """
+    md = read_model_description(str(fmu))
+    start = {v.name: float(v.start) for v in md.modelVariables
+             if v.start is not None and v.type == "Real"}
+    k0 = start.get("k_poly_1", 1.596)  # Eq. 3.11 at theta_d = 0
+    inertia = start["J_p"] + payload * start["l_M"] ** 2
+    k = k0 + (start["m_p"] * start["l_p"] + payload * start["l_M"]) * start["g"]
+    return float(np.sqrt(k / inertia) / (2.0 * np.pi))
+
+
+def run_all(out_dir: Path, fmi_version: str = "2") -> dict[str, float]:
+    """Run every experiment as Model Exchange (CVode) and as Co-Simulation, write the
+    time series, metrics.json and a figure; return the metrics."""
+    from orchestrator import plots
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fmu = fmu_path(PLANT, fmi_version)
+    checksum = results.sha256_file(fmu)
+    metrics: dict[str, float] = {}
+    curves: dict[str, dict[str, np.ndarray]] = {}
+    for exp in EXPERIMENTS:
+        curves[exp.name] = {}
+        for fmi_type in ("ModelExchange", "CoSimulation"):
+            run = Run(model=PLANT, stop_time=exp.stop_time, start_values=exp.start_values,
+                      outputs=OUTPUTS, fmi_version=fmi_version, fmi_type=fmi_type,
+                      inputs=exp.inputs)
+            res = simulate(run, fmu)
+            tag = "me" if fmi_type == "ModelExchange" else "cs"
+            config = {"experiment": exp.name, "fmu": fmu.name, "fmu_sha256": checksum,
+                      "fmi_type": fmi_type, "start_values": exp.start_values,
+                      "inputs": exp.inputs, "stop_time": exp.stop_time,
+                      "tools": results.tool_versions()}
+            results.write_timeseries(out_dir, f"{exp.name}_{tag}",
+                                     results.table_from_result(res), config)
+            curves[exp.name][tag] = res
+        me, cs = curves[exp.name]["me"], curves[exp.name]["cs"]
+        metrics[f"{exp.name}.theta_p_final"] = float(me["theta_p"][-1])
+        metrics[f"{exp.name}.max_abs_diff_me_cs"] = float(
+            np.max(np.abs(np.interp(me["time"], cs["time"], cs["theta_p"]) - me["theta_p"])))
+        if exp.name.startswith("free_vibration"):
+            payload = float(exp.start_values["M"])
+            metrics[f"{exp.name}.frequency_hz"] = oscillation_frequency(me["time"], me["theta_p"])
+            metrics[f"{exp.name}.frequency_linear_hz"] = linear_free_vibration_frequency(
+                fmu, payload)
+    config = {"fmu": fmu.name, "fmu_sha256": checksum, "tools": results.tool_versions(),
+              "experiments": [e.name for e in EXPERIMENTS]}
+    results.write_metrics(out_dir, metrics, config)
+    plots.section_3_2_3(out_dir / "section_3_2_3.png",
+                        [(e.title, curves[e.name]) for e in EXPERIMENTS])
+    return metrics

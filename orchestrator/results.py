@@ -1,0 +1,98 @@
+"""Results are data (DESIGN.md, contract 7).
+
+A run writes its time series (Parquet and CSV), its metrics (``metrics.json`` with a
+``"metrics"`` object of numbers) and its full configuration (FMU checksums, parameters,
+tool versions).  Every file is written to a temporary name and renamed into place, so a
+reader never sees a half-written result passed off as complete.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def tool_versions() -> dict[str, str]:
+    import fmpy
+    import numpy
+    import scipy
+
+    from orchestrator import __version__
+
+    return {
+        "exo": __version__,
+        "fmpy": fmpy.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "pyarrow": pa.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def table_from_result(result: np.ndarray) -> pa.Table:
+    """A pyarrow table from an FMPy structured result array (one column per field)."""
+    return pa.table({name: np.asarray(result[name]) for name in result.dtype.names})
+
+
+def write_timeseries(out_dir: Path, name: str, table: pa.Table,
+                     config: Mapping[str, Any]) -> tuple[Path, Path]:
+    """Write ``<name>.parquet`` (configuration in the schema metadata) and ``<name>.csv``."""
+    meta = {b"exo.config": json.dumps(config, sort_keys=True, default=str).encode()}
+    table = table.replace_schema_metadata(meta)
+    parquet = out_dir / f"{name}.parquet"
+    csv = out_dir / f"{name}.csv"
+    _atomic_write(parquet, lambda p: pq.write_table(table, p))
+    _atomic_write(csv, lambda p: pacsv.write_csv(table, p))
+    return parquet, csv
+
+
+def read_config(parquet: Path) -> dict[str, Any]:
+    """The configuration stored with a time series."""
+    meta = pq.read_schema(parquet).metadata or {}
+    return json.loads(meta[b"exo.config"])
+
+
+def write_metrics(out_dir: Path, metrics: Mapping[str, float],
+                  config: Mapping[str, Any]) -> Path:
+    """Write ``metrics.json``: ``{"metrics": {name: number}, "config": {...}}``."""
+    clean: dict[str, float | None] = {}
+    for key, value in metrics.items():
+        v = float(value)
+        clean[key] = v if math.isfinite(v) else None
+    doc = {"metrics": clean, "config": dict(config)}
+    path = out_dir / "metrics.json"
+    text = json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n"
+    _atomic_write(path, lambda p: p.write_text(text))
+    return path
