@@ -1,0 +1,126 @@
+"""Small test-side access to the project's FMUs through FMPy's low-level classes.
+
+Independent of the project's runtime: it drives the FMI C API exactly as any importer
+would (FMPy's ctypes bindings), by variable name.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Model, FMU2Slave
+from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+from orchestrator.paths import fmu_path
+
+
+class Instance:
+    """One FMU instance addressed by variable names (FMI 2.0 or 3.0, ME or CS)."""
+
+    def __init__(self, model: str, fmi_version: str = "2", kind: str = "ME",
+                 name: str = "inst", unzipdir: str | None = None) -> None:
+        path = str(fmu_path(model, fmi_version))
+        self.md = read_model_description(path)
+        self._own_dir = unzipdir is None
+        self.unzipdir = unzipdir or extract(path)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.fmi_version = fmi_version
+        self.kind = kind
+        ident = (self.md.modelExchange if kind == "ME" else self.md.coSimulation).modelIdentifier
+        args = dict(guid=self.md.guid, unzipDirectory=self.unzipdir, modelIdentifier=ident,
+                    instanceName=name)
+        if fmi_version == "2":
+            self.fmu = (FMU2Model if kind == "ME" else FMU2Slave)(**args)
+            self.fmu.instantiate(loggingOn=False)
+        else:
+            self.fmu = (FMU3Model if kind == "ME" else FMU3Slave)(**args)
+            self.fmu.instantiate(loggingOn=False)
+
+    def vr(self, name: str) -> int:
+        return int(self.vars[name].valueReference)
+
+    def set(self, values: Mapping[str, float | int | bool]) -> None:
+        for name, value in values.items():
+            v = self.vars[name]
+            if self.fmi_version == "2":
+                if v.type == "Real":
+                    self.fmu.setReal([v.valueReference], [float(value)])
+                elif v.type == "Integer":
+                    self.fmu.setInteger([v.valueReference], [int(value)])
+                else:
+                    self.fmu.setBoolean([v.valueReference], [bool(value)])
+            else:
+                if v.type == "Float64":
+                    self.fmu.setFloat64([v.valueReference], [float(value)])
+                elif v.type == "Int32":
+                    self.fmu.setInt32([v.valueReference], [int(value)])
+                else:
+                    self.fmu.setBoolean([v.valueReference], [bool(value)])
+
+    def get(self, name: str) -> float:
+        v = self.vars[name]
+        if self.fmi_version == "2":
+            if v.type == "Real":
+                return float(self.fmu.getReal([v.valueReference])[0])
+            if v.type == "Integer":
+                return float(self.fmu.getInteger([v.valueReference])[0])
+            return float(self.fmu.getBoolean([v.valueReference])[0])
+        if v.type == "Float64":
+            return float(self.fmu.getFloat64([v.valueReference])[0])
+        if v.type == "Int32":
+            return float(self.fmu.getInt32([v.valueReference])[0])
+        return float(self.fmu.getBoolean([v.valueReference])[0])
+
+    def initialize(self, start_time: float = 0.0) -> None:
+        if self.fmi_version == "2":
+            self.fmu.setupExperiment(startTime=start_time)
+            self.fmu.enterInitializationMode()
+            self.fmu.exitInitializationMode()
+            if self.kind == "ME":
+                self.fmu.newDiscreteStates()
+                self.fmu.enterContinuousTimeMode()
+        else:
+            self.fmu.enterInitializationMode(startTime=start_time)
+            self.fmu.exitInitializationMode()
+            if self.kind == "ME":
+                self.fmu.updateDiscreteStates()
+                self.fmu.enterContinuousTimeMode()
+
+    def close(self) -> None:
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()
+            if self._own_dir:
+                shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+
+@contextmanager
+def instance(model: str, fmi_version: str = "2", kind: str = "ME",
+             params: Mapping[str, Any] | None = None, initialize: bool = True,
+             **kwargs: Any) -> Iterator[Instance]:
+    inst = Instance(model, fmi_version, kind, **kwargs)
+    try:
+        if params:
+            inst.set(params)
+        if initialize:
+            inst.initialize()
+        yield inst
+    finally:
+        inst.close()
+
+
+def evaluate(model: str, values: Mapping[str, Any], outputs: list[str],
+             fmi_version: str = "2") -> dict[str, float]:
+    """Outputs of a model at t = 0 for the given parameters/inputs/start values."""
+    with instance(model, fmi_version, "ME", params=values) as inst:
+        return {name: inst.get(name) for name in outputs}
+
+
+def tempdir() -> str:
+    return tempfile.mkdtemp(prefix="exo-test-")
