@@ -7,6 +7,8 @@ r, i, b arrays of ModelData, the counts, and the declaration of the variable tab
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 from codegen.manifest import Manifest, Variable, VarType
@@ -153,9 +155,11 @@ def model_vars_c(m: Manifest) -> str:
 def _write_if_changed(path: Path, text: str) -> None:
     if path.is_file() and path.read_text(encoding="utf-8") == text:
         return  # keep the timestamp: nothing to rebuild
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.chmod(tmp_name, 0o644)
+    os.replace(tmp_name, path)
 
 
 def write_glue(m: Manifest, gen_dir: Path) -> tuple[Path, Path]:
