@@ -76,6 +76,17 @@ static double efficiency(const ModelData *m)
     return (m->i[I_efficiency_source] == 2) ? m->r[R_eta_wg] * m->r[R_eta_mg] : m->r[R_eta_g];
 }
 
+static double beta_of(const ModelData *m)
+{
+    return efficiency(m) / (m->r[R_n_gear] * m->r[R_n_gear]);   /* Eq. 3.12, Appendix C */
+}
+
+static double link_inertia(const ModelData *m)
+{
+    return m->r[R_J_p] + (m->b[B_payload_adds_inertia]
+                              ? m->r[R_M_payload] * m->r[R_l_M] * m->r[R_l_M] : 0.0);
+}
+
 static double payload_torque(const ModelData *m, double theta_p)
 {
     return (m->r[R_M_payload] * m->r[R_l_M] + m->r[R_m_p] * m->r[R_l_p]) * m->r[R_g]
@@ -134,10 +145,8 @@ void model_initialize(ModelData *m)
 {
     const VsmParams p = vsm_params(m);
     const double n = m->r[R_n_gear];
-    m->r[R_beta] = efficiency(m) / (n * n);
-    m->r[R_J_link] = m->r[R_J_p]
-                     + (m->b[B_payload_adds_inertia]
-                            ? m->r[R_M_payload] * m->r[R_l_M] * m->r[R_l_M] : 0.0);
+    m->r[R_beta] = beta_of(m);
+    m->r[R_J_link] = link_inertia(m);
     m->r[R_motor_enc_counts_per_rev] = PLANT_TWO_PI / fabs(m->r[R_motor_enc_gain]);
 
     if (m->i[I_init_mode] == 1 || m->i[I_init_mode] == 2) {
@@ -206,7 +215,8 @@ void model_evaluate(ModelData *m)
 {
     const VsmParams p = vsm_params(m);
     const double n = m->r[R_n_gear];
-    const double beta = m->r[R_beta];
+    const double beta = beta_of(m);
+    const double j_link = link_inertia(m);   /* M_payload is tunable */
     const double theta_m = m->r[R_theta_m], omega_m = m->r[R_omega_m];
     const double theta_p = m->r[R_theta_p], omega_p = m->r[R_omega_p];
     const double theta_d = theta_m / n - theta_p;                       /* Eq. 4.15 */
@@ -229,13 +239,15 @@ void model_evaluate(ModelData *m)
     m->r[R_tau_pay] = tau_pay;
     m->r[R_tau_reflected] = tau_refl;
     m->r[R_w_drive] = w;
+    m->r[R_beta] = beta;
+    m->r[R_J_link] = j_link;
 
     m->r[R_der_theta_m] = omega_m;
     m->r[R_der_omega_m] = (tau_m - (m->r[R_B_m] + beta * m->r[R_B_vsm]) * omega_m - fric_m
                            - tau_refl) / m->r[R_J_tot];                  /* Eq. 3.12 */
     m->r[R_der_theta_p] = omega_p;
     m->r[R_der_omega_p] = (vsm.tau + m->r[R_tau_act] - (m->r[R_B_vsm] + m->r[R_B_p]) * omega_p
-                           - fric_p - tau_pay) / m->r[R_J_link];         /* Eq. 3.14 */
+                           - fric_p - tau_pay) / j_link;         /* Eq. 3.14 */
 
     m->r[R_z_slip] = (p.type == VSM_TYPE_MAGNETIC) ? vsm_mag_slip_indicator(&p.mag, theta_d, k)
                                                    : 1.0;
