@@ -299,8 +299,8 @@ static RtStatus lookup(RtInstance *I, const char *fn, uint32_t vr, ModelType t,
     }
     if (!v) return fail(I, "%s: unknown value reference %u", fn, vr);
     if (v->type != t)
-        return fail(I, "%s: vr %u (%s) is a %s variable, not a %s", fn, vr, v->name,
-                    type_name(v->type), type_name(t));
+        return fail(I, "%s: vr %u (%s) is a %s variable, not %s", fn, vr, v->name,
+                    type_name(v->type), t == MODEL_INTEGER ? "an Integer" : t == MODEL_REAL ? "a Real" : "a Boolean");
     return RT_OK;
 }
 
