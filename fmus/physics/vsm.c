@@ -164,7 +164,14 @@ VsmOut vsm_mag_eval(const VsmMagParams *p, double delta, double phi, int k)
 double vsm_mag_slip_indicator(const VsmMagParams *p, double phi, int k)
 {
     const double x = vsm_mag_local_deflection(p, phi, k);
-    return 1.0 - x * x;
+    const double edge = 1.0 + VSM_MAG_SLIP_HYSTERESIS;
+    return edge * edge - x * x;
+}
+
+int vsm_mag_slip_update(const VsmMagParams *p, double phi, int k)
+{
+    const double x = vsm_mag_local_deflection(p, phi, k);
+    return (x > 1.0 || x < -1.0) ? vsm_mag_pole_index(p, phi) : k;
 }
 
 /* ---- dispatch --------------------------------------------------------------------- */

@@ -99,9 +99,18 @@ double vsm_mag_local_deflection(const VsmMagParams *p, double phi, int k);
    k = vsm_mag_pole_index(phi) the torque is periodic in phi with period 4 pi / n
    = 2 pi / (n/2 pole pairs) and jumps from +tau_max to -tau_max at |x| = 1 (slip). */
 VsmOut vsm_mag_eval(const VsmMagParams *p, double delta, double phi, int k);
-/* Event indicator of the slip boundary for pole pair k: 1 - x^2 (> 0 inside, 0 at
-   100 % equivalent deflection, < 0 past it). */
+/* Slip hysteresis h (in units of x): the slip surface is |x| = 1 + h, so that at the
+   located event |x| > 1 holds whichever side of the crossing the importer's event
+   locator stops on (tolerance << h), and the slip update is idempotent (after a slip
+   |x| = 1 - h).  The torque between |x| = 1 and 1 + h is the continued cubic (a
+   relative change of about 1.5 h^2). */
+#define VSM_MAG_SLIP_HYSTERESIS 1.0e-6
+/* Event indicator of the slip boundary for pole pair k: (1 + h)^2 - x^2 (> 0 inside,
+   0 at 100 % equivalent deflection (plus h), < 0 past it). */
 double vsm_mag_slip_indicator(const VsmMagParams *p, double phi, int k);
+/* Pole pair after a slip event: vsm_mag_pole_index(phi) when |x| > 1 relative to the
+   engaged pole pair k, else k (no slip). */
+int vsm_mag_slip_update(const VsmMagParams *p, double phi, int k);
 
 /* ---- dispatch --------------------------------------------------------------------- */
 /* Torque and stiffness of the selected variant.  pole_index is used by the magnetic

@@ -270,7 +270,7 @@ bool model_event_update(ModelData *m)
     if (p.type == VSM_TYPE_MAGNETIC) {
         const double theta_d = m->r[R_theta_m] / m->r[R_n_gear] - m->r[R_theta_p];
         const int k_old = (int)m->i[I_pole_index];
-        const int k_new = vsm_mag_pole_index(&p.mag, theta_d);
+        const int k_new = vsm_mag_slip_update(&p.mag, theta_d, k_old);
         if (k_new != k_old) {
             m->i[I_slip_count] += (int32_t)abs(k_new - k_old);
             m->i[I_pole_index] = (int32_t)k_new;

@@ -9,7 +9,7 @@
  *   K = tau_bar(x) tau_max(Delta), x = n phi/(2 pi) - 2k (Eqs. 6-9), k = engaged pole pair.
  * The screw is non-backdrivable (paper, controller section), so the magnetic axial force
  * does not appear in Eq. 29.  Slip (push-through at 100 % equivalent deflection) is a state
- * event: z_slip = 1 - x^2 crosses zero, model_event_update moves k to the pole pair the
+ * event: z_slip = (1 + h)^2 - x^2 crosses zero, model_event_update moves k to the pole pair the
  * deflection now belongs to and counts the slip; the states are continuous, the elastic
  * torque jumps from +-tau_max to -+tau_max.
  */
@@ -106,7 +106,7 @@ bool model_event_update(ModelData *m)
 {
     const VsmMagParams p = mag_params(m);
     const int k_old = (int)m->i[I_pole_index];
-    const int k_new = vsm_mag_pole_index(&p, m->r[R_theta] - m->r[R_q]);
+    const int k_new = vsm_mag_slip_update(&p, m->r[R_theta] - m->r[R_q], k_old);
     if (k_new != k_old) {
         m->i[I_slip_count] += (int32_t)abs(k_new - k_old);
         m->i[I_pole_index] = (int32_t)k_new;

@@ -8,7 +8,7 @@
  *   vsm_type 2: rubber-band geometry, thesis Eqs. 3.1-3.9, Appendix A, Table 3.1;
  *   vsm_type 3: magnetic coupler, VSA-MC Eqs. 6-11.  The engaged pole pair (pole_index)
  *               is a discrete variable: between events the torque is the smooth cubic
- *               around that pole pair; the event indicator z_slip = 1 - x^2 crosses zero
+ *               around that pole pair; the event indicator z_slip = (1 + h)^2 - x^2 crosses zero
  *               at 100 % equivalent deflection (x = +-1), and model_event_update moves
  *               to the pole pair the deflection now belongs to (slip, torque jumps from
  *               +-tau_max to -+tau_max) and counts the slipped pole pairs.
@@ -88,7 +88,7 @@ bool model_event_update(ModelData *m)
     const VsmParams p = vsm_params(m);
     if (p.type == VSM_TYPE_MAGNETIC) {
         const int k_old = (int)m->i[I_pole_index];
-        const int k_new = vsm_mag_pole_index(&p.mag, deflection(m));
+        const int k_new = vsm_mag_slip_update(&p.mag, deflection(m), k_old);
         if (k_new != k_old) {
             m->i[I_slip_count] += (int32_t)abs(k_new - k_old);
             m->i[I_pole_index] = (int32_t)k_new;
