@@ -607,10 +607,8 @@ def test_shipped_sources_compile_on_their_own(tmp_path: Path, osc_manifest: Path
         with zipfile.ZipFile(fmu) as zf:
             zf.extractall(src)
         md = read_model_description(str(fmu))
-        if version == "2":
-            files = md.modelExchange.sourceFiles
-        else:
-            files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+        # FMI 2.0 <SourceFiles> and FMI 3.0 sources/buildDescription.xml, as FMPy reads them
+        files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
         assert "model.c" in files and "model_vars.c" in files
         cmd = ["cc", *CFLAGS, f"-I{src / 'sources'}", f"-I{FMI_HEADERS_DIR}",
                *[str(src / "sources" / f) for f in files], "-o", str(tmp_path / "x.so"), "-lm"]
