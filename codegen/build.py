@@ -3,9 +3,9 @@
 For every ``fmus/models/<Model>/manifest.toml`` (or the models named), :func:`build_fmus`
 writes ``<out>/gen/<Model>/model_vars.[hc]``, compiles one shared library per FMI version
 with the system C compiler and zips ``<out>/fmus/fmi2/<Model>.fmu`` and
-``<out>/fmus/fmi3/<Model>.fmu``. A model whose inputs (manifest, C sources and headers,
-runtime, codegen itself, compiler and flags) are unchanged is not rebuilt: the hash of its
-inputs is stored beside each FMU (``<Model>.fmu.inputs``). ``<out>/fmus/index.json`` lists
+``<out>/fmus/fmi3/<Model>.fmu``. A model whose inputs (manifest and its included files, C
+sources and headers, runtime, codegen itself, compiler and flags) are unchanged is not rebuilt:
+the hash of its inputs is stored beside each FMU (``<Model>.fmu.inputs``). ``<out>/fmus/index.json`` lists
 every FMU with its sha256.
 """
 
@@ -148,6 +148,8 @@ def input_hash(m: Manifest, version: FmiVersion, gen_dir: Path, layout: Layout, 
 
     add("version", version.encode())
     add("manifest", m.path.read_bytes())
+    for inc in m.includes:
+        add(f"include {inc}", inc.read_bytes())
     add("cc", cc.encode())
     add("cc --version", _compiler_identity(cc).encode())
     add("flags", " ".join((*CFLAGS, *LDLIBS)).encode())

@@ -2,7 +2,8 @@
 
 :func:`load_manifest` reads a manifest into a :class:`Manifest`, checks every rule of
 ``codegen/MANIFEST.md`` and raises :class:`ManifestError` (naming the manifest file, the
-variable and the rule) for each violation found. The runtime's Co-Simulation solver
+variable and the rule) for each violation found. A manifest may include shared variable files
+(``[model] include``); their variables come first, in include order. The runtime's Co-Simulation solver
 parameters (:data:`RUNTIME_PARAMETERS`) are appended after the manifest's variables.
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -52,8 +54,8 @@ _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT32 = (-(2**31), 2**31 - 1)
 
 _MODEL_KEYS = frozenset(
-    {"name", "description", "sources", "default_experiment", "author", "version", "license",
-     "copyright"}
+    {"name", "description", "sources", "include", "default_experiment", "author", "version",
+     "license", "copyright"}
 )
 _EXPERIMENT_KEYS = frozenset({"start", "stop", "step", "tolerance"})
 _VARIABLE_KEYS = frozenset(
@@ -141,12 +143,14 @@ class Manifest:
     variables: tuple[Variable, ...]
     """Sorted by value reference (1, 2, ...); time (vr 0) is not listed."""
     digest: str
-    """sha256 of the manifest file's bytes."""
+    """sha256 of the manifest file's bytes and, when it includes files, of theirs."""
     default_experiment: DefaultExperiment | None = None
     author: str | None = None
     version: str | None = None
     license: str | None = None
     copyright: str | None = None
+    includes: tuple[Path, ...] = ()
+    """Absolute paths of the included variable files, in include order."""
     _by_name: dict[str, Variable] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -198,17 +202,26 @@ class Manifest:
 
 
 class _Checker:
-    """Collects rule violations of one manifest."""
+    """Collects rule violations of one manifest (and of the files it includes)."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self.file = path
+        """The file whose variables are being checked (the manifest or an included file)."""
         self.problems: list[str] = []
+
+    def where(self, file: Path) -> str:
+        """``<manifest>`` or ``<manifest>: included file <file>``."""
+        return str(self.path) if file == self.path else f"{self.path}: included file {file}"
 
     def model(self, rule: str) -> None:
         self.problems.append(f"{self.path}: [model]: {rule}")
 
-    def var(self, where: str, rule: str) -> None:
-        self.problems.append(f"{self.path}: variable '{where}': {rule}")
+    def included(self, file: Path, rule: str) -> None:
+        self.problems.append(f"{self.where(file)}: {rule}")
+
+    def var(self, where: str, rule: str, file: Path | None = None) -> None:
+        self.problems.append(f"{self.where(file or self.file)}: variable '{where}': {rule}")
 
 
 def _is_number(x: object) -> bool:
@@ -283,6 +296,8 @@ class _Draft:
     state: bool
     derivative_of: str | None
     event_indicator: bool
+    origin: Path
+    """The file that declares the variable (the manifest or an included file)."""
 
 
 def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
@@ -405,7 +420,7 @@ def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
         chk.var(where, "an event_indicator must be a continuous Real with causality 'local'")
 
     return _Draft(name, t, c, v, description, cast(str | None, unit), start, vmin, vmax,
-                  state, cast(str | None, derivative_of), event_indicator)
+                  state, cast(str | None, derivative_of), event_indicator, chk.file)
 
 
 def _check_model(chk: _Checker, data: dict[str, object], base: Path) -> dict[str, object]:
@@ -452,10 +467,64 @@ def _check_model(chk: _Checker, data: dict[str, object], base: Path) -> dict[str
             else:
                 paths.append(path)
     out["sources"] = tuple(paths)
+    out["include"] = _check_include(chk, table.get("include", []), base)
     experiment = table.get("default_experiment")
     if experiment is not None:
         out["default_experiment"] = _check_experiment(chk, experiment)
     return out
+
+
+def _check_include(chk: _Checker, raw: object, base: Path) -> tuple[Path, ...]:
+    if not isinstance(raw, list):
+        chk.model("'include' must be a list of variable files relative to the manifest")
+        return ()
+    paths: list[Path] = []
+    for inc in cast(list[object], raw):
+        if not isinstance(inc, str) or not inc.endswith(".toml"):
+            chk.model(f"include {inc!r} is not the name of a TOML file (*.toml)")
+            continue
+        path = (base / inc).resolve()
+        if not path.is_file():
+            chk.model(f"include {inc!r} does not exist ({path})")
+        elif path == chk.path:
+            chk.model(f"include {inc!r} is the manifest itself")
+        elif path in paths:
+            chk.model(f"include {inc!r} is listed twice")
+        else:
+            paths.append(path)
+    return tuple(paths)
+
+
+def _read_included(chk: _Checker, path: Path) -> tuple[bytes, list[object]]:
+    """The bytes and the ``[[variables]]`` entries of an included file."""
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        chk.included(path, f"cannot read included file: {exc}")
+        return b"", []
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        chk.included(path, f"not valid TOML: {exc}")
+        return text, []
+    for key in sorted(set(data) - {"variables"}):
+        chk.included(path, f"unknown top-level key {key!r} (an included file holds only "
+                           "[[variables]])")
+    raw_vars = data.get("variables", [])
+    if not isinstance(raw_vars, list):
+        chk.included(path, "'variables' must be an array of tables ([[variables]])")
+        return text, []
+    return text, cast(list[object], raw_vars)
+
+
+def _digest(text: bytes, included: list[tuple[Path, bytes]], base: Path) -> str:
+    """sha256 of the manifest bytes; with includes, also of each include's path and bytes."""
+    h = hashlib.sha256(text)
+    for path, data in included:
+        rel = Path(os.path.relpath(path, base)).as_posix()
+        h.update(f"\0include\0{rel}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()
 
 
 def _check_experiment(chk: _Checker, raw: object) -> DefaultExperiment | None:
@@ -482,11 +551,16 @@ def _check_experiment(chk: _Checker, raw: object) -> DefaultExperiment | None:
 
 
 def _check_relations(chk: _Checker, drafts: list[_Draft]) -> None:
-    seen: set[str] = set()
+    seen: dict[str, _Draft] = {}
     for d in drafts:
-        if d.name in seen:
-            chk.var(d.name, "name is not unique in the model")
-        seen.add(d.name)
+        first = seen.get(d.name)
+        if first is None:
+            seen[d.name] = d
+        elif first.origin == d.origin:
+            chk.var(d.name, "name is not unique in the model", d.origin)
+        else:
+            chk.var(d.name, f"name is not unique in the model: declared in {first.origin} and "
+                            f"again in {d.origin}", d.origin)
     by_name = {d.name: d for d in drafts}
     derivatives: dict[str, list[str]] = {}
     for d in drafts:
@@ -543,16 +617,28 @@ def parse_manifest(text: bytes, path: Path) -> Manifest:
     for key in sorted(set(data) - {"model", "variables"}):
         chk.model(f"unknown top-level key {key!r} (only [model] and [[variables]])")
     model = _check_model(chk, data, path.parent)
+    includes = cast(tuple[Path, ...], model.get("include", ()))
+    # included variables first, in include order, then the manifest's own (MANIFEST.md)
+    sections: list[tuple[Path, list[object]]] = []
+    included: list[tuple[Path, bytes]] = []
+    for inc in includes:
+        inc_text, inc_vars = _read_included(chk, inc)
+        included.append((inc, inc_text))
+        sections.append((inc, inc_vars))
     raw_vars = data.get("variables", [])
-    drafts: list[_Draft] = []
     if not isinstance(raw_vars, list):
         chk.model("'variables' must be an array of tables ([[variables]])")
     else:
-        for pos, raw in enumerate(cast(list[object], raw_vars)):
+        sections.append((path, cast(list[object], raw_vars)))
+    drafts: list[_Draft] = []
+    for origin, entries in sections:
+        chk.file = origin
+        for pos, raw in enumerate(entries):
             draft = _check_variable(chk, pos, raw)
             if draft is not None:
                 drafts.append(draft)
-        _check_relations(chk, drafts)
+    chk.file = path
+    _check_relations(chk, drafts)
     if chk.problems:
         raise ManifestError(chk.problems)
     return Manifest(
@@ -561,12 +647,13 @@ def parse_manifest(text: bytes, path: Path) -> Manifest:
         description=cast(str, model["description"]),
         sources=cast(tuple[Path, ...], model["sources"]),
         variables=_assemble(drafts),
-        digest=hashlib.sha256(text).hexdigest(),
+        digest=_digest(text, included, path.parent),
         default_experiment=cast(DefaultExperiment | None, model.get("default_experiment")),
         author=cast(str | None, model.get("author")),
         version=cast(str | None, model.get("version")),
         license=cast(str | None, model.get("license")),
         copyright=cast(str | None, model.get("copyright")),
+        includes=includes,
     )
 
 

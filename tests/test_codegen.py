@@ -12,6 +12,7 @@ import json
 import math
 import re
 import subprocess
+import tomllib
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -279,6 +280,138 @@ def test_instantiation_token_follows_manifest_content(tmp_path: Path) -> None:
     path = tmp_path / "a" / "manifest.toml"
     path.write_text(path.read_text().replace("start = 4.0", "start = 5.0"))
     assert load_manifest(path).instantiation_token != a.instantiation_token
+
+
+# ---------------------------------------------------------------------------------------
+# included variable files ([model] include)
+
+
+def write_variables(path: Path, variables: list[dict[str, Any]], header: str = "") -> Path:
+    lines = [header] if header else []
+    for var in variables:
+        lines += ["", "[[variables]]"] + [f"{k} = {_toml_value(v)}" for k, v in var.items()]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+SHARED = ("k", "d")
+REPO = Path(__file__).resolve().parents[1]
+
+
+def write_including_oscillator(directory: Path, shared_edit: Any = None) -> tuple[Path, Path]:
+    """The oscillator with its parameters k and d moved to ``<directory>/../shared/osc.toml``."""
+    variables = osc_variables()
+    shared = [v for v in variables if v["name"] in SHARED]
+    if shared_edit is not None:
+        shared_edit(shared)
+    included = write_variables(directory.parent / "shared" / "osc.toml", shared)
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "model.c").write_text(OSC_C, encoding="utf-8")
+    model = {**OSC_MODEL, "include": ["../shared/osc.toml"]}
+    own = [v for v in variables if v["name"] not in SHARED]
+    return write_manifest(directory, model, own), included
+
+
+@pytest.mark.parametrize("version", ["2.0", "3.0"])
+def test_included_variables_come_first_and_appear_in_the_xml(tmp_path: Path,
+                                                             version: str) -> None:
+    path, included = write_including_oscillator(tmp_path / "CgOscillator")
+    m = load_manifest(path)
+    assert m.includes == (included.resolve(),)
+    names = [v.name for v in m.variables if not v.runtime]
+    own = [v["name"] for v in osc_variables() if v["name"] not in SHARED]
+    assert names == [*SHARED, *own]
+    assert [v.vr for v in m.variables] == list(range(1, len(m.variables) + 1))
+    data = (fmi2_model_description(m, ["model.c"]) if version == "2.0"
+            else fmi3_model_description(m))
+    xml = tmp_path / "modelDescription.xml"
+    xml.write_bytes(data)
+    md = read_model_description(str(xml), validate=True, validate_variable_names=True,
+                                validate_model_structure=True)
+    variables = {v.name: v for v in md.modelVariables}
+    assert variables["k"].valueReference == 1 and variables["k"].start == "4.0"
+    assert variables["k"].causality == "parameter" and variables["k"].unit == "N/m"
+    assert variables["d"].valueReference == 2
+    # the same variables as the oscillator that declares k and d itself, renumbered
+    plain = load_manifest(write_oscillator(tmp_path / "plain"))
+    assert {v.name for v in plain.variables} == {v.name for v in m.variables}
+
+
+def test_included_file_counts_in_token_and_build_hash(tmp_path: Path) -> None:
+    layout = _stub_layout(tmp_path / "repo")
+    path, included = write_including_oscillator(tmp_path / "models" / "Osc")
+    token = load_manifest(path).instantiation_token
+    assert load_manifest(path).instantiation_token == token
+    out = tmp_path / "build"
+    build_fmus([str(path)], out=out, layout=layout)
+    fmu2 = out / "fmus" / "fmi2" / "CgOscillator.fmu"
+    mtime = fmu2.stat().st_mtime_ns
+    build_fmus([str(path)], out=out, layout=layout)
+    assert fmu2.stat().st_mtime_ns == mtime
+    # the manifest is unchanged; only the included file's default is
+    included.write_text(included.read_text().replace("start = 4.0", "start = 5.0"))
+    assert load_manifest(path).instantiation_token != token
+    build_fmus([str(path)], out=out, layout=layout)
+    assert fmu2.stat().st_mtime_ns != mtime
+    with zipfile.ZipFile(fmu2) as zf:
+        md = zf.read("modelDescription.xml").decode()
+    assert 'name="k"' in md and load_manifest(path).instantiation_token in md
+
+
+def test_duplicate_name_across_include_and_manifest_names_both_files(tmp_path: Path) -> None:
+    def extra_mass(shared: list[dict[str, Any]]) -> None:
+        shared.append(next(v for v in osc_variables() if v["name"] == "mass"))
+
+    path, included = write_including_oscillator(tmp_path / "m", extra_mass)
+    with pytest.raises(ManifestError) as info:
+        load_manifest(path)
+    matching = [p for p in info.value.problems if "variable 'mass'" in p]
+    assert len(matching) == 1, info.value.problems
+    assert "not unique" in matching[0]
+    assert str(path) in matching[0] and str(included.resolve()) in matching[0]
+
+
+def test_missing_include_is_an_error(tmp_path: Path) -> None:
+    path, included = write_including_oscillator(tmp_path / "m")
+    included.unlink()
+    with pytest.raises(ManifestError) as info:
+        load_manifest(path)
+    text = str(info.value)
+    assert "../shared/osc.toml" in text and "does not exist" in text and str(path) in text
+
+
+def test_included_file_errors_name_the_included_file(tmp_path: Path) -> None:
+    def bad_unit(shared: list[dict[str, Any]]) -> None:
+        shared[0]["unit"] = "furlong/fortnight"
+
+    path, included = write_including_oscillator(tmp_path / "a", bad_unit)
+    with pytest.raises(ManifestError) as info:
+        load_manifest(path)
+    problem, = [p for p in info.value.problems if "variable 'k'" in p]
+    assert f"included file {included.resolve()}" in problem and "unknown unit" in problem
+    # an included file holds only [[variables]]: no [model], no nested include
+    path, included = write_including_oscillator(tmp_path / "b")
+    included.write_text('[model]\ninclude = ["other.toml"]\n' + included.read_text())
+    with pytest.raises(ManifestError) as info:
+        load_manifest(path)
+    assert any(str(included.resolve()) in p and "'model'" in p for p in info.value.problems)
+
+
+def test_shipped_vsm_parameters_are_declared_once() -> None:
+    """VSM and ExoskeletonPlant include the shared VSM parameter file and declare none of its
+    variables themselves (DESIGN.md contract 1)."""
+    models = REPO / "fmus" / "models"
+    shared = REPO / "fmus" / "physics" / "vsm_parameters.toml"
+    shared_names = {v["name"] for v in tomllib.loads(shared.read_text())["variables"]}
+    assert {"vsm_type", "poly_c3", "N_sections", "k_s", "R_pulley", "mag_n_poles"} <= shared_names
+    for model in ("VSM", "ExoskeletonPlant"):
+        path = models / model / "manifest.toml"
+        own = {v["name"] for v in tomllib.loads(path.read_text())["variables"]}
+        assert not own & shared_names, (model, own & shared_names)
+        m = load_manifest(path)
+        assert shared.resolve() in m.includes
+        assert shared_names <= {v.name for v in m.variables}
 
 
 # ---------------------------------------------------------------------------------------
