@@ -747,3 +747,21 @@ def test_shipped_sources_compile_on_their_own(tmp_path: Path, osc_manifest: Path
                *[str(src / "sources" / f) for f in files], "-o", str(tmp_path / "x.so"), "-lm"]
         run = subprocess.run(cmd, capture_output=True, text=True, check=False)
         assert run.returncode == 0, run.stderr
+
+
+def test_shipped_models_change_discrete_variables_only_at_events() -> None:
+    """FMI: a discrete variable changes only at initialisation and events, so model_evaluate
+    (called between events) assigns no Integer or Boolean (textual check of its body). The
+    plant's sensor counts are therefore integer-valued Real continuous outputs."""
+    assign = re.compile(r"m->[ib]\[([IB]_\w+)\]\s*(?:[-+*/|&]?=(?!=)|\+\+|--)")
+    for model_c in sorted((REPO / "fmus" / "models").glob("*/model.c")):
+        text = model_c.read_text()
+        start = text.index("void model_evaluate(")
+        body = text[start:text.index("\n}\n", start)]
+        assert not assign.findall(body), (model_c, assign.findall(body))
+    plant = load_manifest(REPO / "fmus" / "models" / "ExoskeletonPlant" / "manifest.toml")
+    for name in ("arm_encoder_raw", "motor_encoder_raw", "loadcell_raw"):
+        v = plant.variable(name)
+        assert (v.type, v.causality, v.variability, v.unit) == ("Real", "output", "continuous",
+                                                                "1"), v
+        assert "section 6.3" in v.description and "integer-valued" in v.description

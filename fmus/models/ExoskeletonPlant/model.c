@@ -31,7 +31,8 @@
  * I_max clamped to [0, I_max] (10 % = 0 A), sign from dir.  enable = false: i = 0.
  * The current loop is ideal (assumption: ESCON current bandwidth >> mechanics).
  *
- * Raw sensors (section 6.3), inverted calibrations theta = gain raw + offset:
+ * Raw sensors (section 6.3), inverted calibrations theta = gain raw + offset; integer-valued
+ * counts held in Real continuous outputs (they change between events):
  *   arm encoder ADC   round((theta_p - off)/gain), clamped to 0..adc_max   (Eq. 6.3)
  *   motor encoder     floor((theta_m - off)/gain) (counter semantics)      (Eq. 6.5)
  *   load cell (HX711) round((tau_act - off)/gain), clamped to 24-bit        (Eq. 6.6)
@@ -98,10 +99,13 @@ static double clampd(double x, double lo, double hi)
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
-static int32_t to_count(double x, double lo, double hi)
+/* An integer-valued count (x already rounded) clamped to [lo, hi]; NaN gives 0. The counts
+ * are Real continuous outputs: they change between events, which FMI forbids for discrete
+ * (Integer) variables. */
+static double to_count(double x, double lo, double hi)
 {
-    if (!(x == x)) return 0;   /* NaN guard */
-    return (int32_t)clampd(x, lo, hi);
+    if (!(x == x)) return 0.0;   /* NaN guard */
+    return clampd(x, lo, hi);
 }
 
 static double motor_current(ModelData *m)
@@ -253,13 +257,13 @@ void model_evaluate(ModelData *m)
                                                    : 1.0;
 
     /* raw sensor readings (section 6.3) */
-    m->i[I_arm_encoder_raw] = to_count(
+    m->r[R_arm_encoder_raw] = to_count(
         floor((theta_p - m->r[R_arm_enc_offset]) / m->r[R_arm_enc_gain] + 0.5), 0.0,
         (double)m->i[I_adc_max]);
-    m->i[I_motor_encoder_raw] = to_count(
+    m->r[R_motor_encoder_raw] = to_count(
         floor((theta_m - m->r[R_motor_enc_offset]) / m->r[R_motor_enc_gain]),
         -2147483648.0, 2147483647.0);
-    m->i[I_loadcell_raw] = to_count(
+    m->r[R_loadcell_raw] = to_count(
         floor((m->r[R_tau_act] - m->r[R_loadcell_offset]) / m->r[R_loadcell_gain] + 0.5),
         -8388608.0, 8388607.0);
 }
