@@ -39,14 +39,18 @@ class Experiment:
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
+    # motor side at rest (theta_m = 0, held by the worm gear), link released at an angle
     Experiment("free_vibration_M0", "Free vibrations, M = 0 kg", 3.0,
-               {"M": 0.0, "theta_p0": RELEASE_ANGLE}),
+               {"M_payload": 0.0, "init_mode": 0, "theta_m": 0.0, "theta_p": RELEASE_ANGLE}),
     Experiment("free_vibration_M1.1", "Free vibrations, M = 1.1 kg", 3.0,
-               {"M": 1.1, "theta_p0": RELEASE_ANGLE}),
-    Experiment("motor_input_M0_0.25A", "Motor input u = 0.25 A, M = 0 kg", 1.5,
-               {"M": 0.0, "input_mode": 1}, ((0.0, {"i_cmd": 0.25}),)),
-    Experiment("motor_input_M1.1_1A", "Motor input u = 1 A, M = 1.1 kg", 1.5,
-               {"M": 1.1, "input_mode": 1}, ((0.0, {"i_cmd": 1.0}),)),
+               {"M_payload": 1.1, "init_mode": 0, "theta_m": 0.0, "theta_p": RELEASE_ANGLE}),
+    # from rest at theta_p = 0 with an unloaded VSM, a current step at t = 0
+    Experiment("motor_input_M0_0.25A", "Motor input u = 0.25 A, M = 0 kg", 0.6,
+               {"M_payload": 0.0, "input_mode": 1, "init_mode": 1},
+               ((0.0, {"i_cmd": 0.25}),)),
+    Experiment("motor_input_M1.1_1A", "Motor input u = 1 A, M = 1.1 kg", 0.6,
+               {"M_payload": 1.1, "input_mode": 1, "init_mode": 1},
+               ((0.0, {"i_cmd": 1.0}),)),
 )
 
 
@@ -61,7 +65,7 @@ def linear_free_vibration_frequency(fmu: Path, payload: float) -> float:
     md = read_model_description(str(fmu))
     start = {v.name: float(v.start) for v in md.modelVariables
              if v.start is not None and v.type == "Real"}
-    k0 = start.get("k_poly_1", 1.596)  # Eq. 3.11 at theta_d = 0
+    k0 = start["poly_c1"]  # Eq. 3.11 at theta_d = 0
     inertia = start["J_p"] + payload * start["l_M"] ** 2
     k = k0 + (start["m_p"] * start["l_p"] + payload * start["l_M"]) * start["g"]
     return float(np.sqrt(k / inertia) / (2.0 * np.pi))
@@ -97,7 +101,7 @@ def run_all(out_dir: Path, fmi_version: str = "2") -> dict[str, float]:
         metrics[f"{exp.name}.max_abs_diff_me_cs"] = float(
             np.max(np.abs(np.interp(me["time"], cs["time"], cs["theta_p"]) - me["theta_p"])))
         if exp.name.startswith("free_vibration"):
-            payload = float(exp.start_values["M"])
+            payload = float(exp.start_values["M_payload"])
             metrics[f"{exp.name}.frequency_hz"] = oscillation_frequency(me["time"], me["theta_p"])
             metrics[f"{exp.name}.frequency_linear_hz"] = linear_free_vibration_frequency(
                 fmu, payload)

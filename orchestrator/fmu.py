@@ -32,13 +32,18 @@ class Run:
     inputs: Sequence[tuple[float, Mapping[str, float]]] = ()
 
 
-def input_signal(inputs: Sequence[tuple[float, Mapping[str, float]]]) -> np.ndarray | None:
-    """FMPy's structured input array for piecewise-constant inputs (steps)."""
+def input_signal(inputs: Sequence[tuple[float, Mapping[str, float]]],
+                 defaults: Mapping[str, float | bool] | None = None) -> np.ndarray | None:
+    """FMPy's structured input array for piecewise-constant inputs (steps).
+
+    ``defaults`` gives the value of every other input of the FMU (its start value), so
+    that the array drives all inputs and none is left without a signal."""
     if not inputs:
         return None
-    names = sorted({k for _, values in inputs for k in values})
+    defaults = dict(defaults or {})
+    names = sorted({k for _, values in inputs for k in values} | set(defaults))
     rows: list[tuple[float, ...]] = []
-    current = {k: 0.0 for k in names}
+    current = {k: float(defaults.get(k, 0.0)) for k in names}
     for t, values in inputs:
         if rows:  # hold the previous value up to the breakpoint: a step, not a ramp
             rows.append((t, *[current[k] for k in names]))
@@ -54,8 +59,15 @@ def simulate(run: Run, fmu: Path | None = None) -> np.ndarray:
     md = read_model_description(str(path))
     known = {v.name for v in md.modelVariables}
     unknown = [n for n in [*run.start_values, *run.outputs] if n not in known]
+    unknown += [n for _, values in run.inputs for n in values if n not in known]
     if unknown:
         raise SimulationError(f"{path.name}: no variable named {', '.join(unknown)}")
+    defaults = {}
+    for v in md.modelVariables:
+        if v.causality == "input":
+            value = run.start_values.get(v.name, v.start)
+            defaults[v.name] = (str(value).lower() in ("true", "1")
+                                if v.type == "Boolean" else float(value))
     try:
         return simulate_fmu(
             str(path),
@@ -66,7 +78,7 @@ def simulate(run: Run, fmu: Path | None = None) -> np.ndarray:
             output_interval=run.output_interval,
             step_size=run.output_interval if run.fmi_type == "CoSimulation" else None,
             relative_tolerance=run.relative_tolerance,
-            input=input_signal(run.inputs),
+            input=input_signal(run.inputs, defaults),
         )
     except Exception as exc:  # FMPy raises plain Exceptions carrying the FMU's status
         raise SimulationError(f"{path.name} ({run.fmi_type}): {exc}") from exc

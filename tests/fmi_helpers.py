@@ -10,11 +10,20 @@ import shutil
 import tempfile
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from ctypes import byref
 from typing import Any
 
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Model, FMU2Slave
-from fmpy.fmi3 import FMU3Model, FMU3Slave
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi2 import (
+    FMU2Model,
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
+from fmpy.logging import addLoggerProxy
 
 from orchestrator.paths import fmu_path
 
@@ -31,15 +40,30 @@ class Instance:
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.fmi_version = fmi_version
         self.kind = kind
+        self.initialized = False
         ident = (self.md.modelExchange if kind == "ME" else self.md.coSimulation).modelIdentifier
-        args = dict(guid=self.md.guid, unzipDirectory=self.unzipdir, modelIdentifier=ident,
-                    instanceName=name)
+        args = {"guid": self.md.guid, "unzipDirectory": self.unzipdir,
+                "modelIdentifier": ident, "instanceName": name}
+        self.messages: list[str] = []   # everything the FMU passed to its logger
         if fmi_version == "2":
+            def log2(env: Any, inst: bytes, status: int, cat: bytes, msg: bytes) -> None:
+                self.messages.append(msg.decode("utf-8", "replace"))
+
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(log2)
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            addLoggerProxy(byref(cb))   # formats the C varargs before calling log2
+            self._callbacks = cb
             self.fmu = (FMU2Model if kind == "ME" else FMU2Slave)(**args)
-            self.fmu.instantiate(loggingOn=False)
+            self.fmu.instantiate(loggingOn=False, callbacks=cb)
         else:
+            def log3(env: Any, status: int, cat: bytes, msg: bytes) -> None:
+                self.messages.append(msg.decode("utf-8", "replace"))
+
+            self._log3 = fmi3LogMessageCallback(log3)
             self.fmu = (FMU3Model if kind == "ME" else FMU3Slave)(**args)
-            self.fmu.instantiate(loggingOn=False)
+            self.fmu.instantiate(loggingOn=False, logMessage=log3)
 
     def vr(self, name: str) -> int:
         return int(self.vars[name].valueReference)
@@ -77,6 +101,7 @@ class Instance:
         return float(self.fmu.getBoolean([v.valueReference])[0])
 
     def initialize(self, start_time: float = 0.0) -> None:
+        self.initialized = True
         if self.fmi_version == "2":
             self.fmu.setupExperiment(startTime=start_time)
             self.fmu.enterInitializationMode()
@@ -93,7 +118,8 @@ class Instance:
 
     def close(self) -> None:
         try:
-            self.fmu.terminate()
+            if self.initialized:   # fmi2Terminate is not allowed before initialization
+                self.fmu.terminate()
         finally:
             self.fmu.freeInstance()
             if self._own_dir:

@@ -25,7 +25,7 @@ TABLE_3_1 = {"L13": 0.0176, "l1": 0.015, "l3": 0.034, "R": 0.004, "k_s": 4000.0,
              "F0": 7.0}
 
 
-def band_length(theta_d: complex | float, L13: float, l1: float, l3: float, R: float) -> complex:
+def band_length(theta_d: complex, L13: float, l1: float, l3: float, R: float) -> complex:
     """Eqs. 3.3-3.5: P = L13 + L1 + L3 + R * 2 pi (complex-safe for complex-step)."""
     s, c = np.sin(theta_d), np.cos(theta_d)
     L1 = np.sqrt((L13 / 2 - l1 * s) ** 2 + (l3 - l1 * c) ** 2)
