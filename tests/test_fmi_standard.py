@@ -15,6 +15,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from orchestrator.paths import MODELS_DIR, fmu_path
+from tests.cases import EXCITE
 from tests.fmi_helpers import Instance, instance
 
 MODELS = sorted(p.parent.name for p in MODELS_DIR.glob("*/manifest.toml"))
@@ -36,17 +37,18 @@ def test_fmpy_validation(model: str, version: str) -> None:
 @pytest.mark.parametrize("model", MODELS)
 def test_me_and_cs_agree(model: str, version: str) -> None:
     """CVode on Model Exchange and the embedded Dormand-Prince on Co-Simulation, from the
-    same default start values, agree on every output over the default horizon."""
+    same start values (the model in motion), agree on every output over 1 s."""
     path = str(fmu_path(model, version))
     md = read_model_description(path)
     stop = 1.0
     me = simulate_fmu(path, fmi_type="ModelExchange", stop_time=stop, output_interval=1e-2,
-                      relative_tolerance=1e-9)
+                      relative_tolerance=1e-9, start_values=EXCITE[model])
     cs = simulate_fmu(path, fmi_type="CoSimulation", stop_time=stop, output_interval=1e-2,
-                      step_size=1e-2)
+                      step_size=1e-2, start_values=EXCITE[model])
     outputs = [v.name for v in md.modelVariables
                if v.causality == "output" and v.type in ("Real", "Float64")]
     assert outputs
+    assert any(np.ptp(me[n]) > 1e-3 for n in outputs) or not md.derivatives  # it moves
     for name in outputs:
         a = np.interp(cs["time"], me["time"], me[name])
         scale = max(1.0, float(np.max(np.abs(a))))

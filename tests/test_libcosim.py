@@ -8,6 +8,7 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 
 from orchestrator.paths import MODELS_DIR, fmu_path
+from tests.cases import EXCITE
 
 libcosimpy = pytest.importorskip("libcosimpy", reason="libcosimpy is a test dependency")
 
@@ -20,13 +21,17 @@ STEP = 1e-2
 N_STEPS = 100
 
 
-def libcosim_run(path: str, names: list[str], start: dict[str, float]) -> np.ndarray:
+def libcosim_run(path: str, names: list[str], start: dict[str, float | int]) -> np.ndarray:
     md = read_model_description(path)
     vrs = {v.name: v.valueReference for v in md.modelVariables}
+    types = {v.name: v.type for v in md.modelVariables}
     ex = CosimExecution.from_step_size(step_size=int(STEP * 1e9))
     idx = ex.add_local_slave(CosimLocalSlave(fmu_path=path, instance_name="m"))
     for name, value in start.items():
-        ex.real_initial_value(idx, vrs[name], float(value))
+        if types[name] == "Real":
+            ex.real_initial_value(idx, vrs[name], float(value))
+        else:
+            ex.integer_initial_value(idx, vrs[name], int(value))
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
     rows = []
@@ -41,7 +46,7 @@ def test_libcosim_agrees_with_fmpy(model: str) -> None:
     path = str(fmu_path(model, "2"))
     md = read_model_description(path)
     names = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-    start: dict[str, float] = {}
+    start = EXCITE[model]
     ours = libcosim_run(path, names, start)
     ref = simulate_fmu(path, fmi_type="CoSimulation", stop_time=STEP * N_STEPS,
                        step_size=STEP, output_interval=STEP, start_values=start)
