@@ -39,38 +39,13 @@
  */
 #include "model_vars.h"
 #include "vsm.h"
+#include "vsm_model_params.h"
 
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 
 #define PLANT_TWO_PI 6.283185307179586476925286766559
-
-static VsmParams vsm_params(const ModelData *m)
-{
-    VsmParams p;
-    p.type = (int)m->i[I_vsm_type];
-    p.poly.c3 = m->r[R_poly_c3];
-    p.poly.c2 = m->r[R_poly_c2];
-    p.poly.c1 = m->r[R_poly_c1];
-    p.poly.c0 = m->r[R_poly_c0];
-    p.geom.n_sections = (int)m->i[I_N_sections];
-    p.geom.k_s = m->r[R_k_s];
-    p.geom.f0 = m->r[R_F0];
-    p.geom.l13 = m->r[R_L13];
-    p.geom.l1 = m->r[R_l1];
-    p.geom.l3 = m->r[R_l3];
-    p.geom.r_pulley = m->r[R_R_pulley];
-    p.mag.n_poles = (int)m->i[I_mag_n_poles];
-    p.mag.tau_max_a = m->r[R_mag_tau_max_a];
-    p.mag.gap_a = m->r[R_mag_gap_A];
-    p.mag.a = m->r[R_mag_a];
-    p.mag.b = m->r[R_mag_b];
-    p.mag.c = m->r[R_mag_c];
-    p.mag.d = m->r[R_mag_d];
-    p.gap_delta = m->r[R_mag_gap_delta];
-    return p;
-}
 
 static double efficiency(const ModelData *m)
 {
@@ -147,7 +122,7 @@ static double static_deflection(const VsmParams *p, double target)
 
 void model_initialize(ModelData *m)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     const double n = m->r[R_n_gear];
     m->r[R_beta] = beta_of(m);
     m->r[R_J_link] = link_inertia(m);
@@ -187,7 +162,7 @@ static int nonzero(const ModelData *m, int idx, const char *name, char *msg, siz
 
 int model_validate(const ModelData *m, char *msg, size_t len)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     if (positive(m, R_J_tot, "J_tot", "motor-side inertia, Eq. 3.13", msg, len)) return 1;
     if (positive(m, R_J_p, "J_p", "link inertia, Eq. 3.14", msg, len)) return 1;
     if (positive(m, R_n_gear, "n_gear", "gear ratio, Eq. 3.12", msg, len)) return 1;
@@ -217,7 +192,7 @@ int model_validate(const ModelData *m, char *msg, size_t len)
 
 void model_evaluate(ModelData *m)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     const double n = m->r[R_n_gear];
     const double beta = beta_of(m);
     const double j_link = link_inertia(m);   /* M_payload is tunable */
@@ -270,7 +245,7 @@ void model_evaluate(ModelData *m)
 
 bool model_event_update(ModelData *m)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     if (p.type == VSM_TYPE_MAGNETIC) {
         const double theta_d = m->r[R_theta_m] / m->r[R_n_gear] - m->r[R_theta_p];
         const int k_old = (int)m->i[I_pole_index];

@@ -15,34 +15,9 @@
  */
 #include "model_vars.h"
 #include "vsm.h"
+#include "vsm_model_params.h"
 
 #include <stdlib.h>
-
-static VsmParams vsm_params(const ModelData *m)
-{
-    VsmParams p;
-    p.type = (int)m->i[I_vsm_type];
-    p.poly.c3 = m->r[R_poly_c3];
-    p.poly.c2 = m->r[R_poly_c2];
-    p.poly.c1 = m->r[R_poly_c1];
-    p.poly.c0 = m->r[R_poly_c0];
-    p.geom.n_sections = (int)m->i[I_N_sections];
-    p.geom.k_s = m->r[R_k_s];
-    p.geom.f0 = m->r[R_F0];
-    p.geom.l13 = m->r[R_L13];
-    p.geom.l1 = m->r[R_l1];
-    p.geom.l3 = m->r[R_l3];
-    p.geom.r_pulley = m->r[R_R_pulley];
-    p.mag.n_poles = (int)m->i[I_mag_n_poles];
-    p.mag.tau_max_a = m->r[R_mag_tau_max_a];
-    p.mag.gap_a = m->r[R_mag_gap_A];
-    p.mag.a = m->r[R_mag_a];
-    p.mag.b = m->r[R_mag_b];
-    p.mag.c = m->r[R_mag_c];
-    p.mag.d = m->r[R_mag_d];
-    p.gap_delta = m->r[R_mag_gap_delta];
-    return p;
-}
 
 static double deflection(const ModelData *m)
 {
@@ -51,7 +26,7 @@ static double deflection(const ModelData *m)
 
 void model_initialize(ModelData *m)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     m->i[I_slip_count] = 0;
     m->i[I_pole_index] = (p.type == VSM_TYPE_MAGNETIC)
                              ? (int32_t)vsm_mag_pole_index(&p.mag, deflection(m))
@@ -60,13 +35,13 @@ void model_initialize(ModelData *m)
 
 int model_validate(const ModelData *m, char *msg, size_t len)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     return vsm_validate(&p, msg, len);
 }
 
 void model_evaluate(ModelData *m)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     const double theta_d = deflection(m);
     const int k = (int)m->i[I_pole_index];
     const VsmOut o = vsm_eval(&p, theta_d, k);
@@ -85,7 +60,7 @@ void model_evaluate(ModelData *m)
 
 bool model_event_update(ModelData *m)
 {
-    const VsmParams p = vsm_params(m);
+    const VsmParams p = vsm_params_from_model(m);
     if (p.type == VSM_TYPE_MAGNETIC) {
         const int k_old = (int)m->i[I_pole_index];
         const int k_new = vsm_mag_slip_update(&p.mag, deflection(m), k_old);
