@@ -60,7 +60,7 @@ _MODEL_KEYS = frozenset(
 _EXPERIMENT_KEYS = frozenset({"start", "stop", "step", "tolerance"})
 _VARIABLE_KEYS = frozenset(
     {"name", "type", "causality", "variability", "unit", "start", "min", "max", "description",
-     "state", "derivative_of", "event_indicator"}
+     "state", "derivative_of", "event_indicator", "dependencies"}
 )
 
 
@@ -100,6 +100,10 @@ class Variable:
     state: bool = False
     derivative_of: str | None = None
     event_indicator: bool = False
+    dependencies: tuple[str, ...] | None = None
+    """Outputs: the inputs and states this output depends on directly (direct feedthrough;
+    FMI ModelStructure ``dependencies``); None: not declared (depends on all). A state output
+    depends on its state only."""
     runtime: bool = False
     """Declared by codegen for the runtime (cs_rtol, ...), not by the manifest."""
 
@@ -296,6 +300,7 @@ class _Draft:
     state: bool
     derivative_of: str | None
     event_indicator: bool
+    dependencies: tuple[str, ...] | None
     origin: Path
     """The file that declares the variable (the manifest or an included file)."""
 
@@ -341,6 +346,7 @@ def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
     if derivative_of is not None and not isinstance(derivative_of, str):
         chk.var(where, f"'derivative_of' must be the name of a state, got {derivative_of!r}")
         derivative_of = None
+    dependencies = _dependencies(chk, where, table.get("dependencies"))
     if len(chk.problems) > n_before:
         return None
     assert isinstance(name, str) and description is not None
@@ -419,8 +425,29 @@ def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
     if event_indicator and (t != "Real" or v != "continuous" or c != "local"):
         chk.var(where, "an event_indicator must be a continuous Real with causality 'local'")
 
+    if dependencies is not None and c != "output":
+        chk.var(where, "'dependencies' is declared on outputs only (the inputs and states an "
+                       "output depends on directly)")
+        dependencies = None
+
     return _Draft(name, t, c, v, description, cast(str | None, unit), start, vmin, vmax,
-                  state, cast(str | None, derivative_of), event_indicator, chk.file)
+                  state, cast(str | None, derivative_of), event_indicator, dependencies,
+                  chk.file)
+
+
+def _dependencies(chk: _Checker, where: str, raw: object) -> tuple[str, ...] | None:
+    """The ``dependencies`` list of a variable (names); None when absent or malformed."""
+    if raw is None:
+        return None
+    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+        chk.var(where, f"'dependencies' must be a list of names of inputs and states, got {raw!r}")
+        return None
+    names = cast(list[str], raw)
+    dupes = sorted({x for x in names if names.count(x) > 1})
+    if dupes:
+        chk.var(where, f"'dependencies' lists {', '.join(dupes)} more than once")
+        return None
+    return tuple(names)
 
 
 def _check_model(chk: _Checker, data: dict[str, object], base: Path) -> dict[str, object]:
@@ -586,6 +613,24 @@ def _check_relations(chk: _Checker, drafts: list[_Draft]) -> None:
                             f"{d.name!r}; there are {len(ders)}: {', '.join(ders)}")
 
 
+def _check_dependencies(chk: _Checker, drafts: list[_Draft]) -> None:
+    """Dependencies name inputs or states of the model; a state output depends on itself only."""
+    by_name = {d.name: d for d in drafts}
+    for d in drafts:
+        if d.dependencies is None:
+            continue
+        for dep in d.dependencies:
+            target = by_name.get(dep)
+            if target is None:
+                chk.var(d.name, f"dependencies: {dep!r}: no such variable", d.origin)
+            elif target.causality != "input" and not target.state:
+                chk.var(d.name, f"dependencies: {dep!r} is neither an input nor a state (an "
+                                "output depends directly on inputs and states only)", d.origin)
+        if d.state and d.dependencies != (d.name,):
+            chk.var(d.name, f"dependencies: a state output depends on its state only; write "
+                            f"[{d.name!r}] or leave 'dependencies' out", d.origin)
+
+
 def _assemble(drafts: list[_Draft]) -> tuple[Variable, ...]:
     counters = {"Real": 0, "Integer": 0, "Boolean": 0}
     out: list[Variable] = []
@@ -595,6 +640,7 @@ def _assemble(drafts: list[_Draft]) -> tuple[Variable, ...]:
             description=d.description, vr=vr, index=counters[d.type], unit=d.unit,
             start=d.start, min=d.min, max=d.max, state=d.state, derivative_of=d.derivative_of,
             event_indicator=d.event_indicator,
+            dependencies=(d.name,) if d.state and d.causality == "output" else d.dependencies,
         ))
         counters[d.type] += 1
     for vr, p in enumerate(RUNTIME_PARAMETERS, start=len(drafts) + 1):
@@ -639,6 +685,7 @@ def parse_manifest(text: bytes, path: Path) -> Manifest:
                 drafts.append(draft)
     chk.file = path
     _check_relations(chk, drafts)
+    _check_dependencies(chk, drafts)
     if chk.problems:
         raise ManifestError(chk.problems)
     return Manifest(

@@ -175,7 +175,9 @@ def fmi2_model_description(m: Manifest, sources: Sequence[str] = ()) -> bytes:
     if outputs:
         el = _sub(ms, "Outputs")
         for v in outputs:
-            _sub(el, "Unknown", index=str(index[v.name]))
+            deps = (None if v.dependencies is None
+                    else " ".join(str(i) for i in sorted(index[d] for d in v.dependencies)))
+            _sub(el, "Unknown", index=str(index[v.name]), dependencies=deps)
     if m.states:
         el = _sub(ms, "Derivatives")
         for v in m.derivatives:
@@ -239,7 +241,9 @@ def fmi3_model_description(m: Manifest) -> bytes:
     ms = _sub(root, "ModelStructure")
     for v in m.variables:
         if v.causality == "output":
-            _sub(ms, "Output", valueReference=str(v.vr))
+            deps = (None if v.dependencies is None
+                    else " ".join(str(r) for r in sorted(vr_of[d] for d in v.dependencies)))
+            _sub(ms, "Output", valueReference=str(v.vr), dependencies=deps)
     for v in m.derivatives:
         _sub(ms, "ContinuousStateDerivative", valueReference=str(v.vr))
     for v in initial_unknowns(m):
