@@ -62,4 +62,7 @@ if [[ ! -f "$STAMP" || "$(cat "$STAMP")" != "$WANT" ]] || ! "$VENV/bin/python" -
     "$VENV/bin/python" -m pip install -q -e ".[test]"
     echo "$WANT" > "$STAMP"
 fi
+# ---- SUNDIALS CVODE (static, for the co-simulation master's native loop) -----------------
+bash tools/fetch_sundials.sh
+
 echo "setup: ok ($("$VENV/bin/python" --version), exo at $VENV/bin/exo)"
