@@ -45,7 +45,7 @@ CODEGEN_DIR = Path(__file__).resolve().parent
 
 CFLAGS: tuple[str, ...] = (
     "-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-contract=off",
-    "-Wall", "-Wextra", "-Werror",
+    "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion",
 )
 LDLIBS: tuple[str, ...] = ("-lm",)
 FMI_HEADERS_DIR = Path(os.path.dirname(fmpy.__file__)) / "c-code"
@@ -80,6 +80,16 @@ class Layout:
     def physics_dir(self) -> Path:
         return self.root / "fmus" / "physics"
 
+    @property
+    def controllers_dir(self) -> Path:
+        """Controller FMU manifests (firmware/controllers/<Name>/manifest.toml)."""
+        return self.root / "firmware" / "controllers"
+
+    def all_manifests(self) -> list[Path]:
+        """Every model manifest, then every controller manifest."""
+        return [*sorted(self.models_dir.glob("*/manifest.toml")),
+                *sorted(self.controllers_dir.glob("*/manifest.toml"))]
+
 
 def compiler() -> str:
     """The C compiler: ``$CC`` if set, else the system ``cc``."""
@@ -87,10 +97,11 @@ def compiler() -> str:
 
 
 def find_manifests(models: Sequence[str] | None, layout: Layout = Layout()) -> list[Path]:
-    """Manifest paths of the named models (a model name, a model directory or a manifest
-    file); all ``fmus/models/*/manifest.toml`` when ``models`` is None or empty."""
+    """Manifest paths of the named models (a model or controller name, a directory or a
+    manifest file); all ``fmus/models/*/manifest.toml`` and
+    ``firmware/controllers/*/manifest.toml`` when ``models`` is None or empty."""
     if not models:
-        return sorted(layout.models_dir.glob("*/manifest.toml"))
+        return layout.all_manifests()
     paths: list[Path] = []
     for item in models:
         candidate = Path(item)
@@ -100,8 +111,10 @@ def find_manifests(models: Sequence[str] | None, layout: Layout = Layout()) -> l
             paths.append((candidate / "manifest.toml").resolve())
         elif (layout.models_dir / item / "manifest.toml").is_file():
             paths.append(layout.models_dir / item / "manifest.toml")
+        elif (layout.controllers_dir / item / "manifest.toml").is_file():
+            paths.append(layout.controllers_dir / item / "manifest.toml")
         else:
-            found = sorted(layout.models_dir.glob("*/manifest.toml"))
+            found = layout.all_manifests()
             known = ", ".join(p.parent.name for p in found) or "none"
             raise BuildError(f"no model {item!r} (no {layout.models_dir / item / 'manifest.toml'});"
                              f" known models: {known}")
@@ -118,8 +131,16 @@ def runtime_sources(version: FmiVersion, layout: Layout = Layout()) -> list[Path
     return [entry, *rest]
 
 
-def include_dirs(gen_dir: Path, layout: Layout = Layout()) -> list[Path]:
-    return [layout.runtime_dir, gen_dir, layout.physics_dir, FMI_HEADERS_DIR]
+def include_dirs(gen_dir: Path, layout: Layout = Layout(),
+                 m: Manifest | None = None) -> list[Path]:
+    """-I directories: runtime, generated glue, physics, FMI headers, then (for ``m``) the
+    manifest's directory and those of its sources (a controller's firmware/control)."""
+    dirs = [layout.runtime_dir, gen_dir, layout.physics_dir, FMI_HEADERS_DIR]
+    if m is not None:
+        for d in (m.path.parent, *(s.parent for s in m.sources)):
+            if d not in dirs:
+                dirs.append(d)
+    return dirs
 
 
 def _headers(dirs: Iterable[Path]) -> list[Path]:
@@ -150,6 +171,8 @@ def input_hash(m: Manifest, version: FmiVersion, gen_dir: Path, layout: Layout, 
     add("manifest", m.path.read_bytes())
     for inc in m.includes:
         add(f"include {inc}", inc.read_bytes())
+    for lst in m.source_lists:
+        add(f"source list {lst}", lst.read_bytes())
     add("cc", cc.encode())
     add("cc --version", _compiler_identity(cc).encode())
     add("flags", " ".join((*CFLAGS, *LDLIBS)).encode())
@@ -165,7 +188,7 @@ def input_hash(m: Manifest, version: FmiVersion, gen_dir: Path, layout: Layout, 
 def _compile(m: Manifest, version: FmiVersion, sources: list[Path], gen_dir: Path,
              layout: Layout, cc: str, out_so: Path) -> None:
     cmd = [cc, *CFLAGS]
-    cmd += [f"-I{d}" for d in include_dirs(gen_dir, layout)]
+    cmd += [f"-I{d}" for d in include_dirs(gen_dir, layout, m)]
     cmd += [str(s) for s in sources]
     cmd += ["-o", str(out_so), *LDLIBS]
     log.debug("%s", " ".join(cmd))

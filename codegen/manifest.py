@@ -55,8 +55,9 @@ _INT32 = (-(2**31), 2**31 - 1)
 
 _MODEL_KEYS = frozenset(
     {"name", "description", "sources", "include", "default_experiment", "author", "version",
-     "license", "copyright"}
+     "license", "copyright", "source_lists", "memory", "sample_period"}
 )
+_MEMORY_KEYS = frozenset({"header", "type"})
 _EXPERIMENT_KEYS = frozenset({"start", "stop", "step", "tolerance"})
 _VARIABLE_KEYS = frozenset(
     {"name", "type", "causality", "variability", "unit", "start", "min", "max", "description",
@@ -136,6 +137,16 @@ RUNTIME_NAMES = frozenset(p.name for p in RUNTIME_PARAMETERS)
 
 
 @dataclass(frozen=True)
+class Memory:
+    """``[model] memory = { header = "...", type = "..." }``: the C type (declared in the
+    header, a file beside the manifest or one of its sources) of the per-instance model
+    memory ``ModelData.opaque``."""
+
+    header: Path
+    type: str
+
+
+@dataclass(frozen=True)
 class Manifest:
     """A validated manifest, runtime parameters appended."""
 
@@ -155,6 +166,13 @@ class Manifest:
     copyright: str | None = None
     includes: tuple[Path, ...] = ()
     """Absolute paths of the included variable files, in include order."""
+    source_lists: tuple[Path, ...] = ()
+    """Absolute paths of the source-list files (``[model] source_lists``) whose C files are
+    part of :attr:`sources` (after the manifest's own ``sources``)."""
+    memory: Memory | None = None
+    """The model memory (``[model] memory``): a C type whose size the runtime allocates."""
+    sample_period: str | None = None
+    """Name of the fixed Real parameter holding the sample period Ts of a sampled model."""
     _by_name: dict[str, Variable] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -493,12 +511,93 @@ def _check_model(chk: _Checker, data: dict[str, object], base: Path) -> dict[str
                 chk.model(f"source {src!r} is listed twice")
             else:
                 paths.append(path)
+    lists = _check_source_lists(chk, table.get("source_lists", []), base, paths)
     out["sources"] = tuple(paths)
+    out["source_lists"] = lists
+    if "memory" in table:
+        out["memory"] = _check_memory(chk, table["memory"], base)
+    if "sample_period" in table:
+        if isinstance(table["sample_period"], str):
+            out["sample_period"] = table["sample_period"]
+        else:
+            chk.model("'sample_period' must be the name of a fixed Real parameter (seconds)")
     out["include"] = _check_include(chk, table.get("include", []), base)
     experiment = table.get("default_experiment")
     if experiment is not None:
         out["default_experiment"] = _check_experiment(chk, experiment)
     return out
+
+
+def _check_source_lists(chk: _Checker, raw: object, base: Path,
+                        paths: list[Path]) -> tuple[Path, ...]:
+    """Read the source-list files; append their C files to ``paths``. A list holds one C file
+    per line, relative to the list file; blank lines and lines starting with '#' are skipped."""
+    if not isinstance(raw, list):
+        chk.model("'source_lists' must be a list of source-list files relative to the manifest")
+        return ()
+    lists: list[Path] = []
+    for item in cast(list[object], raw):
+        if not isinstance(item, str):
+            chk.model(f"source list {item!r} is not a file name")
+            continue
+        path = (base / item).resolve()
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except OSError as exc:
+            chk.model(f"source list {item!r} cannot be read ({exc})")
+            continue
+        if path in lists:
+            chk.model(f"source list {item!r} is listed twice")
+            continue
+        lists.append(path)
+        for number, line in enumerate(lines, start=1):
+            entry = line.strip()
+            if not entry or entry.startswith("#"):
+                continue
+            src = (path.parent / entry).resolve()
+            where = f"source list {item!r} line {number}"
+            if not entry.endswith(".c"):
+                chk.model(f"{where}: {entry!r} is not the name of a C file (*.c)")
+            elif not src.is_file():
+                chk.model(f"{where}: {entry!r} does not exist ({src})")
+            elif src in paths:
+                chk.model(f"{where}: {entry!r} is already a source of the model")
+            else:
+                paths.append(src)
+    return tuple(lists)
+
+
+def _check_memory(chk: _Checker, raw: object, base: Path) -> Memory | None:
+    if not isinstance(raw, dict):
+        chk.model("'memory' must be a table { header = \"file.h\", type = \"CType\" }")
+        return None
+    table = cast(dict[str, object], raw)
+    for key in sorted(set(table) - _MEMORY_KEYS):
+        chk.model(f"memory: unknown key {key!r} (allowed: header, type)")
+    header, ctype = table.get("header"), table.get("type")
+    if not isinstance(ctype, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_ ]*$", ctype):
+        chk.model(f"memory: 'type' must be a C type name, got {ctype!r}")
+        return None
+    if not isinstance(header, str) or not header.endswith(".h"):
+        chk.model(f"memory: 'header' must be a C header file (*.h), got {header!r}")
+        return None
+    path = (base / header).resolve()
+    if not path.is_file():
+        chk.model(f"memory: header {header!r} does not exist ({path})")
+        return None
+    return Memory(path, ctype)
+
+
+def _check_sample_period(chk: _Checker, name: str, drafts: list[_Draft]) -> None:
+    """The sample period names a fixed Real parameter in seconds with a positive minimum."""
+    d = next((x for x in drafts if x.name == name), None)
+    if d is None:
+        chk.model(f"sample_period {name!r}: no such variable")
+    elif (d.type != "Real" or d.causality != "parameter" or d.variability != "fixed"
+          or d.unit != "s"):
+        chk.model(f"sample_period {name!r} must be a fixed Real parameter with unit 's'")
+    elif d.min is None or not float(d.min) > 0.0:
+        chk.model(f"sample_period {name!r} needs a positive 'min' (a sample period > 0)")
 
 
 def _check_include(chk: _Checker, raw: object, base: Path) -> tuple[Path, ...]:
@@ -686,6 +785,8 @@ def parse_manifest(text: bytes, path: Path) -> Manifest:
     chk.file = path
     _check_relations(chk, drafts)
     _check_dependencies(chk, drafts)
+    if isinstance(model.get("sample_period"), str):
+        _check_sample_period(chk, cast(str, model["sample_period"]), drafts)
     if chk.problems:
         raise ManifestError(chk.problems)
     return Manifest(
@@ -701,6 +802,9 @@ def parse_manifest(text: bytes, path: Path) -> Manifest:
         license=cast(str | None, model.get("license")),
         copyright=cast(str | None, model.get("copyright")),
         includes=includes,
+        source_lists=cast(tuple[Path, ...], model.get("source_lists", ())),
+        memory=cast(Memory | None, model.get("memory")),
+        sample_period=cast(str | None, model.get("sample_period")),
     )
 
 

@@ -277,8 +277,9 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
     eventInfo->terminateSimulation = fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
     eventInfo->valuesOfContinuousStatesChanged = changed ? fmi2True : fmi2False;
-    eventInfo->nextEventTimeDefined = fmi2False;
     eventInfo->nextEventTime = 0.0;
+    eventInfo->nextEventTimeDefined =
+        rt_next_event_time(I, &eventInfo->nextEventTime) ? fmi2True : fmi2False;
     return fmi2OK;
 }
 

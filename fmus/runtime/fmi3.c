@@ -523,8 +523,8 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
     *terminateSimulation = false;
     *nominalsOfContinuousStatesChanged = false;
     *valuesOfContinuousStatesChanged = changed;
-    *nextEventTimeDefined = false;
     *nextEventTime = 0.0;
+    *nextEventTimeDefined = rt_next_event_time(I, nextEventTime);
     return fmi3OK;
 }
 

@@ -54,12 +54,17 @@ typedef struct {
     bool is_state;             /* a continuous state */
 } ModelVariable;
 
-/* Instance data.  The runtime allocates r, i, b with the sizes of ModelInfo. */
+/* Instance data.  The runtime allocates r, i, b with the sizes of ModelInfo, and opaque
+   with ModelInfo.opaque_size bytes (NULL when the size is 0): the model's own memory (a
+   controller keeps its firmware state struct there, manifest key [model] memory).  The
+   runtime zeroes it at instantiation and reset and includes it, byte for byte, in the FMU
+   state (get/set/serialize); the model initialises it in model_initialize. */
 typedef struct {
     double time;
     double *r;
     int32_t *i;
     bool *b;
+    void *opaque;
 } ModelData;
 
 /* Generated per model (model_vars.c). */
@@ -77,6 +82,13 @@ typedef struct {
     /* r-indices of the runtime's own Co-Simulation solver parameters (appended to every
        manifest by codegen): relative tolerance, absolute tolerance, maximum step. */
     size_t idx_cs_rtol, idx_cs_atol, idx_cs_max_step;
+    /* size in bytes of the model memory ModelData.opaque (0: none; manifest [model] memory) */
+    size_t opaque_size;
+    /* sampled (discrete-time) models (manifest [model] sample_period): r-index of the fixed
+       parameter that holds the sample period Ts, and the model's sample step (model_sample);
+       sample == NULL for models without a sample period */
+    size_t idx_sample_period;
+    void (*sample)(ModelData *m);
 } ModelInfo;
 
 extern const ModelInfo model_info;
@@ -103,5 +115,17 @@ void model_evaluate(ModelData *m);
 /* Discrete update at an event (state event or a change of a discrete input).
    Return true when continuous states were changed (re-initialised). */
 bool model_event_update(ModelData *m);
+
+/* ---- implemented by sampled models only (manifest [model] sample_period) -------- */
+
+/* The sample step at the instant t_k = t_start + k Ts (m->time = t_k), k = 0, 1, ...:
+   read the inputs (their values at t_k), advance the model memory and the discrete
+   variables by one sample and write the outputs, which then hold until t_(k+1).
+   Co-Simulation: DoStep(t, h) with h an integer multiple of Ts runs the samples at the
+   instants in [t, t + h), with the inputs set before the call.  Model Exchange: the
+   runtime announces t_k as the next time event and runs the sample in the event update
+   at t_k.  model_evaluate must not change the model memory (it may be called any number
+   of times between samples). */
+void model_sample(ModelData *m);
 
 #endif /* EXO_MODEL_H */

@@ -39,7 +39,8 @@
  *     GetNominalsOfContinuousStates (all 1.0), CompletedIntegratorStep (never
  *     requests an event), EnterEventMode, NewDiscreteStates /
  *     UpdateDiscreteStates (model_event_update(); valuesOfContinuousStates-
- *     Changed reports its result; no time events), EnterContinuousTimeMode.
+ *     Changed reports its result; time events only for sampled models, see
+ *     below), EnterContinuousTimeMode.
  *     Discrete inputs set in event mode are seen by that event update.
  *   - Co-Simulation: DoStep integrates with the embedded Dormand-Prince 5(4)
  *     (see THE INTEGRATOR), inputs held constant over the step, with
@@ -51,8 +52,27 @@
  *     Co-Simulation with eventModeUsed: Event Mode is entered after
  *     initialization and on request; the FMU itself never asks for event
  *     handling (eventHandlingNeeded = false, earlyReturn = false).
+ *   - Sampled (discrete-time) models (manifest [model] sample_period; a
+ *     controller): model_sample() runs at every instant t_k = t0 + k Ts, t0
+ *     the time when initialization mode was left, Ts the value of the fixed
+ *     parameter the manifest names.  Co-Simulation: DoStep(t, h) accepts only
+ *     h = n Ts, n >= 1 an integer (relative tolerance 1e-9; other steps are an
+ *     error naming Ts and h; h = 0 is accepted and runs no sample) and runs
+ *     the samples at t, t + Ts, ..., t + (n - 1) Ts with the inputs set before
+ *     the call; the outputs after DoStep are those of the last sample (held
+ *     until the next one), so a master that sets the inputs at t and calls
+ *     DoStep(t, Ts) gets the outputs the firmware writes at t.  A model with
+ *     continuous states too is integrated between the samples.  Model
+ *     Exchange: every event update (NewDiscreteStates/UpdateDiscreteStates)
+ *     at a time t >= t_k runs the sample (once) before model_event_update(),
+ *     and t_(k+1) is announced as nextEventTime (also after the initial event
+ *     update at t0, which runs the sample k = 0).
+ *   - Model memory: ModelData.opaque, model_info.opaque_size bytes per
+ *     instance (manifest [model] memory), zeroed at instantiate and reset,
+ *     initialised by the model in model_initialize().
  *   - FMU state: get/set/free, serialize/deserialize.  A state holds time,
- *     the r/i/b arrays, the state-machine state, the dirty flags, the
+ *     the r/i/b arrays, the model memory, the index of the next sample, the
+ *     state-machine state, the dirty flags, the
  *     integrator's proposed next step size, the last successful time and the
  *     reference signs of the event indicators: restoring it continues
  *     bit-identically.  The serialized form starts with a header (magic
@@ -508,6 +528,9 @@ static void reset_values(RtInstance *I)
     I->h_last = 0.0;
     I->last_successful_time = 0.0;
     if (MI->n_event_indicators) memset(I->ei_sign, 0, MI->n_event_indicators);
+    if (MI->opaque_size) memset(I->m.opaque, 0, MI->opaque_size);
+    I->sample_k = 0;
+    I->sample_t0 = 0.0;
 }
 
 /* the generated table must be consistent with the array sizes */
@@ -531,6 +554,8 @@ static const char *check_model_info(void)
     if (MI->idx_cs_rtol >= MI->n_real || MI->idx_cs_atol >= MI->n_real ||
         MI->idx_cs_max_step >= MI->n_real)
         return "a solver parameter index is out of range";
+    if (MI->sample && MI->idx_sample_period >= MI->n_real)
+        return "the sample period index is out of range";
     return NULL;
 }
 
@@ -590,8 +615,10 @@ RtInstance *rt_instantiate(const char *fn, RtFmiVersion version, RtInterface kin
     I->ei_b = (double *)calloc_fn(nz, sizeof(double));
     I->ei_t = (double *)calloc_fn(nz, sizeof(double));
     I->x = (double *)calloc_fn(nx, sizeof(double));
+    I->m.opaque = MI->opaque_size ? calloc_fn(1, MI->opaque_size) : NULL;
     if (!I->name || !I->m.r || !I->m.i || !I->m.b || !I->r_save || !I->i_save || !I->b_save ||
         !I->ei_sign || !I->ei_a || !I->ei_b || !I->ei_t || !I->x ||
+        (MI->opaque_size && !I->m.opaque) ||
         dopri5_init(&I->ode, MI->n_states, calloc_fn) != 0) {
         log_raw(log, log_env, name, RT_ERROR, ecat, "%s: out of memory", fn);
         rt_free(I);
@@ -612,6 +639,7 @@ void rt_free(RtInstance *I)
     if (!I) return;
     free_fn = I->free_fn;
     dopri5_free(&I->ode, free_fn);
+    if (I->m.opaque) free_fn(I->m.opaque);
     free_fn(I->x);
     free_fn(I->ei_t);
     free_fn(I->ei_b);
@@ -706,10 +734,50 @@ static bool event_update(RtInstance *I, const char *fn, const char *why)
     return changed;
 }
 
+/* ---- sampled models -------------------------------------------------------- */
+
+static double sample_period(const RtInstance *I) { return I->m.r[MI->idx_sample_period]; }
+
+static double sample_instant(const RtInstance *I, int64_t k)
+{
+    return I->sample_t0 + (double)k * sample_period(I);
+}
+
+/* tolerance for "t is the sample instant t_k" */
+static double sample_tol(const RtInstance *I, double t)
+{
+    return 1e-9 * sample_period(I) + 4.0 * DBL_EPSILON * fabs(t);
+}
+
+/* the sample step at the current time (model evaluated afterwards) */
+static void run_sample(RtInstance *I)
+{
+    ensure_evaluated(I);
+    MI->sample(&I->m);
+    model_evaluate(&I->m);
+    I->dirty = false;
+    I->sample_k++;
+}
+
+bool rt_next_event_time(const RtInstance *I, double *t)
+{
+    if (!MI->sample || I->kind != RT_MODEL_EXCHANGE) return false;
+    *t = sample_instant(I, I->sample_k);
+    return true;
+}
+
 RtStatus rt_exit_initialization_mode(RtInstance *I, const char *fn)
 {
     char msg[512] = "";
     if (rt_check_state(I, fn, RT_S_INIT)) return RT_ERROR;
+    if (MI->sample) {
+        double ts = sample_period(I);
+        if (!(ts > 0.0) || !isfinite(ts))
+            return fail(I, "%s: the sample period %s = %g s must be positive", fn,
+                        real_name(MI->idx_sample_period), ts);
+        I->sample_t0 = I->m.time;
+        I->sample_k = 0;
+    }
     if (model_validate(&I->m, msg, sizeof msg) != 0) {
         msg[sizeof msg - 1] = '\0';
         return fail(I, "%s: invalid parameters: %s", fn, msg);
@@ -843,6 +911,15 @@ RtStatus rt_update_discrete_states(RtInstance *I, const char *fn, bool *states_c
     bool changed;
     if (rt_check_state(I, fn, RT_S_EVENT)) return RT_ERROR;
     ensure_evaluated(I);
+    if (MI->sample && I->kind == RT_MODEL_EXCHANGE &&
+        sample_instant(I, I->sample_k) <= I->m.time + sample_tol(I, I->m.time)) {
+        run_sample(I);
+        rt_log(I, RT_OK, RT_LOG_EVENTS, "%s: sample %lld at t = %.17g", fn,
+               (long long)(I->sample_k - 1), I->m.time);
+        /* an importer that skipped instants: the next one after the current time */
+        while (sample_instant(I, I->sample_k) <= I->m.time + sample_tol(I, I->m.time))
+            I->sample_k++;
+    }
     changed = event_update(I, fn, "event mode");
     if (states_changed) *states_changed = changed;
     return RT_OK;
@@ -959,40 +1036,16 @@ static double locate_event(RtInstance *I, double ta, double tb, double *ga, doub
     return tb;
 }
 
-RtStatus rt_do_step(RtInstance *I, const char *fn, double t, double h)
+/* Integrate the continuous states from t to tend (inputs held), with state-event
+   location; the model holds the solution at tend on success. */
+static RtStatus integrate(RtInstance *I, const char *fn, double t, double tend)
 {
     const size_t nx = MI->n_states, nz = MI->n_event_indicators;
     const double rtol = I->m.r[MI->idx_cs_rtol], atol = I->m.r[MI->idx_cs_atol],
                  hmax = I->m.r[MI->idx_cs_max_step];
-    double tcur, tend, *ga = I->ei_a, *gb = I->ei_b;
+    double tcur, *ga = I->ei_a, *gb = I->ei_b;
     unsigned long n_events = 0;
     size_t j;
-
-    if (I->kind != RT_CO_SIMULATION) return fail(I, "%s: only for Co-Simulation", fn);
-    if (rt_check_state(I, fn, RT_S_STEP)) return RT_ERROR;
-    if (!isfinite(t) || !isfinite(h) || h < 0.0)
-        return fail(I, "%s: invalid communication step (t = %g, h = %g)", fn, t, h);
-    if (fabs(t - I->m.time) > 1e-9 * fmax(1.0, fabs(I->m.time)))
-        return fail(I, "%s: currentCommunicationPoint %.17g does not match the time %.17g of "
-                       "the FMU",
-                    fn, t, I->m.time);
-    if (!(rtol > 0.0) || !(atol > 0.0) || !(hmax > 0.0) || !isfinite(rtol) ||
-        !isfinite(atol) || !isfinite(hmax))
-        return fail(I, "%s: solver parameters must be positive (cs_rtol = %g, cs_atol = %g, "
-                       "cs_max_step = %g)",
-                    fn, rtol, atol, hmax);
-    tend = t + h;
-    I->m.time = t;
-    if (I->discrete_changed) {
-        ensure_evaluated(I);
-        event_update(I, fn, "discrete input or parameter change");
-        reset_indicator_signs(I);
-    }
-    if (h == 0.0) {
-        ensure_evaluated(I);
-        I->last_successful_time = t;
-        return RT_OK;
-    }
 
     for (j = 0; j < nx; j++) I->x[j] = I->m.r[MI->state_index[j]];
     if (dopri5_start(&I->ode, model_rhs, I, t, I->x) != 0) {
@@ -1046,6 +1099,85 @@ RtStatus rt_do_step(RtInstance *I, const char *fn, double t, double h)
             dopri5_advance(&I->ode);
         }
     }
+    return RT_OK;
+}
+
+/* Error unless h (> 0) is an integer multiple n of Ts and t the next sample instant. */
+static RtStatus check_sampled_step(RtInstance *I, const char *fn, double t, double h,
+                                   int64_t *n)
+{
+    const double ts = sample_period(I), n_real = floor(h / ts + 0.5);
+    const double tk = sample_instant(I, I->sample_k);
+    const char *name = real_name(MI->idx_sample_period);
+    if (!(n_real >= 1.0) || fabs(h - n_real * ts) > 1e-9 * h)
+        return fail(I, "%s: communication step %.17g s is not an integer multiple of the sample "
+                       "period %s = %.17g s (h/%s = %.12g)",
+                    fn, h, name, ts, name, h / ts);
+    if (fabs(t - tk) > sample_tol(I, t))
+        return fail(I, "%s: currentCommunicationPoint %.17g s is not the next sample instant "
+                       "%.17g s (t0 + k %s, k = %lld)",
+                    fn, t, tk, name, (long long)I->sample_k);
+    *n = (int64_t)n_real;
+    return RT_OK;
+}
+
+/* DoStep of a sampled model: h = n Ts; the samples at t, t + Ts, ..., t + (n - 1) Ts,
+   continuous states (if any) integrated between them. */
+static RtStatus sampled_step(RtInstance *I, const char *fn, double t, double tend, int64_t n)
+{
+    double tk = t;
+    int64_t j;
+    for (j = 0; j < n; j++) {
+        double tnext = j + 1 == n ? tend : sample_instant(I, I->sample_k + 1);
+        I->m.time = j == 0 ? t : tk;
+        run_sample(I);
+        if (MI->n_states > 0 || MI->n_event_indicators > 0) {
+            if (integrate(I, fn, I->m.time, tnext)) return RT_ERROR;
+        }
+        tk = tnext;
+    }
+    I->m.time = tend;
+    I->dirty = true; /* time moved: outputs computed from time are re-evaluated on demand */
+    I->last_successful_time = tend;
+    return RT_OK;
+}
+
+RtStatus rt_do_step(RtInstance *I, const char *fn, double t, double h)
+{
+    const double rtol = I->m.r[MI->idx_cs_rtol], atol = I->m.r[MI->idx_cs_atol],
+                 hmax = I->m.r[MI->idx_cs_max_step];
+    double tend;
+    int64_t n_samples = 0;
+
+    if (I->kind != RT_CO_SIMULATION) return fail(I, "%s: only for Co-Simulation", fn);
+    if (rt_check_state(I, fn, RT_S_STEP)) return RT_ERROR;
+    if (!isfinite(t) || !isfinite(h) || h < 0.0)
+        return fail(I, "%s: invalid communication step (t = %g, h = %g)", fn, t, h);
+    if (fabs(t - I->m.time) > 1e-9 * fmax(1.0, fabs(I->m.time)))
+        return fail(I, "%s: currentCommunicationPoint %.17g does not match the time %.17g of "
+                       "the FMU",
+                    fn, t, I->m.time);
+    if (!(rtol > 0.0) || !(atol > 0.0) || !(hmax > 0.0) || !isfinite(rtol) ||
+        !isfinite(atol) || !isfinite(hmax))
+        return fail(I, "%s: solver parameters must be positive (cs_rtol = %g, cs_atol = %g, "
+                       "cs_max_step = %g)",
+                    fn, rtol, atol, hmax);
+    if (MI->sample && h > 0.0 && check_sampled_step(I, fn, t, h, &n_samples)) return RT_ERROR;
+    tend = t + h;
+    I->m.time = t;
+    if (I->discrete_changed) {
+        ensure_evaluated(I);
+        event_update(I, fn, "discrete input or parameter change");
+        reset_indicator_signs(I);
+    }
+    if (h == 0.0) {
+        ensure_evaluated(I);
+        I->last_successful_time = t;
+        return RT_OK;
+    }
+    if (MI->sample) return sampled_step(I, fn, t, tend, n_samples);
+    if (integrate(I, fn, t, tend)) return RT_ERROR;
+
     I->m.time = tend;
     I->dirty = false;
     I->last_successful_time = tend;
@@ -1056,7 +1188,7 @@ RtStatus rt_do_step(RtInstance *I, const char *fn, double t, double h)
 /* FMU state                                                                 */
 
 #define FMU_STATE_MAGIC 0x45584f53u /* "EXOS" */
-#define SERIAL_FORMAT_VERSION 1u
+#define SERIAL_FORMAT_VERSION 2u
 static const char SERIAL_MAGIC[8] = {'E', 'X', 'O', 'F', 'M', 'U', 'S', 'T'};
 
 typedef struct {
@@ -1065,15 +1197,19 @@ typedef struct {
     RtState state;
     double time, h_last, last_successful_time, start_time;
     bool dirty, discrete_changed;
+    int64_t sample_k;
+    double sample_t0;
     double *r;
     int32_t *i;
     bool *b;
     signed char *ei_sign;
+    unsigned char *opaque;   /* model memory (NULL when opaque_size is 0) */
 } RtFmuState;
 
 static void fmu_state_free(RtInstance *I, RtFmuState *s)
 {
     s->magic = 0;
+    if (s->opaque) I->free_fn(s->opaque);
     I->free_fn(s->ei_sign);
     I->free_fn(s->b);
     I->free_fn(s->i);
@@ -1089,7 +1225,8 @@ static RtFmuState *fmu_state_new(RtInstance *I)
     s->i = (int32_t *)I->calloc_fn(at_least_1(MI->n_integer), sizeof(int32_t));
     s->b = (bool *)I->calloc_fn(at_least_1(MI->n_boolean), sizeof(bool));
     s->ei_sign = (signed char *)I->calloc_fn(at_least_1(MI->n_event_indicators), 1);
-    if (!s->r || !s->i || !s->b || !s->ei_sign) {
+    s->opaque = MI->opaque_size ? (unsigned char *)I->calloc_fn(1, MI->opaque_size) : NULL;
+    if (!s->r || !s->i || !s->b || !s->ei_sign || (MI->opaque_size && !s->opaque)) {
         fmu_state_free(I, s);
         return NULL;
     }
@@ -1107,6 +1244,9 @@ static void fmu_state_capture(const RtInstance *I, RtFmuState *s)
     s->start_time = I->start_time;
     s->dirty = I->dirty;
     s->discrete_changed = I->discrete_changed;
+    s->sample_k = I->sample_k;
+    s->sample_t0 = I->sample_t0;
+    if (MI->opaque_size) memcpy(s->opaque, I->m.opaque, MI->opaque_size);
     if (MI->n_real) memcpy(s->r, I->m.r, MI->n_real * sizeof(double));
     if (MI->n_integer) memcpy(s->i, I->m.i, MI->n_integer * sizeof(int32_t));
     if (MI->n_boolean) memcpy(s->b, I->m.b, MI->n_boolean * sizeof(bool));
@@ -1150,6 +1290,9 @@ RtStatus rt_set_fmu_state(RtInstance *I, const char *fn, const void *state)
     I->start_time = s->start_time;
     I->dirty = s->dirty;
     I->discrete_changed = s->discrete_changed;
+    I->sample_k = s->sample_k;
+    I->sample_t0 = s->sample_t0;
+    if (MI->opaque_size) memcpy(I->m.opaque, s->opaque, MI->opaque_size);
     if (MI->n_real) memcpy(I->m.r, s->r, MI->n_real * sizeof(double));
     if (MI->n_integer) memcpy(I->m.i, s->i, MI->n_integer * sizeof(int32_t));
     if (MI->n_boolean) memcpy(I->m.b, s->b, MI->n_boolean * sizeof(bool));
@@ -1171,10 +1314,11 @@ RtStatus rt_free_fmu_state(RtInstance *I, const char *fn, void **state)
 
 /* serialized layout (native byte order):
    header: magic[8], u32 format version, u32 interface, u64 token hash,
-           u64 n_real, n_integer, n_boolean, n_event_indicators, u64 total size
+           u64 n_real, n_integer, n_boolean, n_event_indicators, opaque_size, u64 total size
    body:   i32 state, u8 dirty, u8 discrete_changed, f64 time, h_last,
-           last_successful_time, start_time, f64 r[], i32 i[], u8 b[], i8 ei_sign[] */
-#define SERIAL_HEADER (8 + 4 + 4 + 8 + 5 * 8)
+           last_successful_time, start_time, i64 sample_k, f64 sample_t0,
+           f64 r[], i32 i[], u8 b[], i8 ei_sign[], u8 opaque[opaque_size] */
+#define SERIAL_HEADER (8 + 4 + 4 + 8 + 6 * 8)
 
 static uint64_t token_hash(void)
 {
@@ -1189,8 +1333,8 @@ static uint64_t token_hash(void)
 
 static size_t serial_size(void)
 {
-    return SERIAL_HEADER + 4 + 2 + 4 * 8 + MI->n_real * 8 + MI->n_integer * 4 + MI->n_boolean +
-           MI->n_event_indicators;
+    return SERIAL_HEADER + 4 + 2 + 6 * 8 + MI->n_real * 8 + MI->n_integer * 4 + MI->n_boolean +
+           MI->n_event_indicators + MI->opaque_size;
 }
 
 static unsigned char *put(unsigned char *p, const void *v, size_t n)
@@ -1242,6 +1386,8 @@ RtStatus rt_serialize(RtInstance *I, const char *fn, const void *state, unsigned
     p = put(p, &u64, 8);
     u64 = MI->n_event_indicators;
     p = put(p, &u64, 8);
+    u64 = MI->opaque_size;
+    p = put(p, &u64, 8);
     u64 = serial_size();
     p = put(p, &u64, 8);
     st = (int32_t)s->state;
@@ -1254,6 +1400,8 @@ RtStatus rt_serialize(RtInstance *I, const char *fn, const void *state, unsigned
     p = put(p, &s->h_last, 8);
     p = put(p, &s->last_successful_time, 8);
     p = put(p, &s->start_time, 8);
+    p = put(p, &s->sample_k, 8);
+    p = put(p, &s->sample_t0, 8);
     if (MI->n_real) p = put(p, s->r, MI->n_real * 8);
     for (k = 0; k < MI->n_integer; k++) p = put(p, &s->i[k], 4);
     for (k = 0; k < MI->n_boolean; k++) {
@@ -1261,6 +1409,7 @@ RtStatus rt_serialize(RtInstance *I, const char *fn, const void *state, unsigned
         p = put(p, &flag, 1);
     }
     for (k = 0; k < MI->n_event_indicators; k++) p = put(p, &s->ei_sign[k], 1);
+    if (MI->opaque_size) p = put(p, s->opaque, MI->opaque_size);
     return RT_OK;
 }
 
@@ -1270,7 +1419,7 @@ RtStatus rt_deserialize(RtInstance *I, const char *fn, const unsigned char *byte
     const unsigned char *p = bytes;
     char magic[8];
     uint32_t version, kind;
-    uint64_t hash, nr, ni, nb, nz, total;
+    uint64_t hash, nr, ni, nb, nz, no, total;
     int32_t st;
     unsigned char flag;
     RtFmuState *s;
@@ -1297,9 +1446,10 @@ RtStatus rt_deserialize(RtInstance *I, const char *fn, const unsigned char *byte
     p = get(p, &ni, 8);
     p = get(p, &nb, 8);
     p = get(p, &nz, 8);
+    p = get(p, &no, 8);
     p = get(p, &total, 8);
     if (nr != MI->n_real || ni != MI->n_integer || nb != MI->n_boolean ||
-        nz != MI->n_event_indicators)
+        nz != MI->n_event_indicators || no != MI->opaque_size)
         return fail(I, "%s: serialized sizes do not match the model", fn);
     if (total != serial_size() || size != serial_size())
         return fail(I, "%s: serialized state has %zu bytes, expected %zu", fn, size,
@@ -1324,6 +1474,8 @@ RtStatus rt_deserialize(RtInstance *I, const char *fn, const unsigned char *byte
     p = get(p, &s->h_last, 8);
     p = get(p, &s->last_successful_time, 8);
     p = get(p, &s->start_time, 8);
+    p = get(p, &s->sample_k, 8);
+    p = get(p, &s->sample_t0, 8);
     if (MI->n_real) p = get(p, s->r, MI->n_real * 8);
     for (k = 0; k < MI->n_integer; k++) p = get(p, &s->i[k], 4);
     for (k = 0; k < MI->n_boolean; k++) {
@@ -1335,6 +1487,8 @@ RtStatus rt_deserialize(RtInstance *I, const char *fn, const unsigned char *byte
         p = get(p, &c, 1);
         s->ei_sign[k] = c > 0 ? 1 : (c < 0 ? -1 : 0);
     }
+    if (MI->opaque_size) p = get(p, s->opaque, MI->opaque_size);
+    (void)p;
     *state = s;
     return RT_OK;
 }

@@ -82,6 +82,12 @@ typedef struct {
     double *ei_a, *ei_b, *ei_t; /* event-location scratch (n_event_indicators each) */
     double *x;                  /* states scratch (n_states) */
 
+    /* sampled models (model_info.sample != NULL): the next sample instant not yet run is
+       t_k = sample_t0 + sample_k * Ts; sample_t0 is the time when initialization mode was
+       left */
+    int64_t sample_k;
+    double sample_t0;
+
     /* scratch copies of r, i, b (atomic sets, directional derivatives) */
     double *r_save;
     int32_t *i_save;
@@ -143,6 +149,9 @@ RtStatus rt_enter_event_mode(RtInstance *I, const char *fn);
 /* Event update: model_event_update; *states_changed = model reinitialised states. */
 RtStatus rt_update_discrete_states(RtInstance *I, const char *fn, bool *states_changed);
 RtStatus rt_enter_continuous_time_mode(RtInstance *I, const char *fn);
+/* Model Exchange time events: true and *t = the next sample instant of a sampled model
+   (announced as nextEventTime after each event update); false for other models. */
+bool rt_next_event_time(const RtInstance *I, double *t);
 RtStatus rt_completed_integrator_step(RtInstance *I, const char *fn, bool *enter_event_mode,
                                       bool *terminate);
 

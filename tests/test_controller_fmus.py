@@ -1,0 +1,375 @@
+"""Controller FMUs and the runtime's support for sampled (discrete-time) models.
+
+Part 1 builds a small sampled test model (a first-order discrete filter whose state lives in
+the model memory) with the project's runtime and checks the sampling rules of
+codegen/MANIFEST.md against the filter's closed-form response: samples at t0 + k Ts, DoStep
+only with integer multiples of Ts, time events in Model Exchange, the model memory in the
+FMU state.
+
+Part 2 (below) tests the controller FMUs of firmware/controllers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+from fmpy.validation import validate_fmu
+
+from codegen.build import build_fmus
+from codegen.manifest import ManifestError, load_manifest
+
+# ---------------------------------------------------------------------------------------
+# part 1: a sampled test model
+
+FILTER_MANIFEST = """
+[model]
+name = "SampledFilter"
+description = "Test model: y_k = a y_(k-1) + (1 - a) u(t_k), sampled every Ts"
+sources = ["model.c"]
+memory = { header = "filter_memory.h", type = "FilterMemory" }
+sample_period = "Ts"
+default_experiment = { start = 0.0, stop = 0.1, step = 1e-3 }
+
+[[variables]]
+name = "u"
+type = "Real"
+causality = "input"
+variability = "continuous"
+unit = "1"
+start = 0.0
+description = "Filter input, read at the sample instants"
+
+[[variables]]
+name = "y"
+type = "Real"
+causality = "output"
+variability = "discrete"
+unit = "1"
+start = 0.0
+description = "Filter output, held between samples"
+dependencies = []
+
+[[variables]]
+name = "n_samples"
+type = "Integer"
+causality = "output"
+variability = "discrete"
+start = 0
+description = "Samples run so far (counted in the model memory)"
+dependencies = []
+
+[[variables]]
+name = "t_last"
+type = "Real"
+causality = "output"
+variability = "discrete"
+unit = "s"
+start = -1.0
+description = "Time of the last sample"
+dependencies = []
+
+[[variables]]
+name = "a"
+type = "Real"
+causality = "parameter"
+variability = "fixed"
+unit = "1"
+start = 0.9
+min = 0.0
+max = 1.0
+description = "Filter pole"
+
+[[variables]]
+name = "Ts"
+type = "Real"
+causality = "parameter"
+variability = "fixed"
+unit = "s"
+start = 1e-3
+min = 1e-6
+description = "Sample period"
+"""
+
+FILTER_HEADER = """#ifndef FILTER_MEMORY_H
+#define FILTER_MEMORY_H
+#include <stdint.h>
+typedef struct { double y; int32_t n; double t_last; } FilterMemory;
+#endif
+"""
+
+FILTER_C = """#include "model_vars.h"
+#include "filter_memory.h"
+
+void model_initialize(ModelData *m)
+{
+    FilterMemory *mem = (FilterMemory *)m->opaque;
+    mem->y = 0.0;
+    mem->n = 0;
+    mem->t_last = -1.0;
+}
+int model_validate(const ModelData *m, char *msg, size_t len) { (void)m; (void)msg; (void)len; return 0; }
+void model_evaluate(ModelData *m)
+{
+    const FilterMemory *mem = (const FilterMemory *)m->opaque;
+    m->r[R_y] = mem->y;
+    m->i[I_n_samples] = mem->n;
+    m->r[R_t_last] = mem->t_last;
+}
+bool model_event_update(ModelData *m) { (void)m; return false; }
+void model_sample(ModelData *m)
+{
+    FilterMemory *mem = (FilterMemory *)m->opaque;
+    mem->y = m->r[R_a] * mem->y + (1.0 - m->r[R_a]) * m->r[R_u];
+    mem->n++;
+    mem->t_last = m->time;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def filter_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    root = tmp_path_factory.mktemp("sampled")
+    src = root / "SampledFilter"
+    src.mkdir()
+    (src / "manifest.toml").write_text(FILTER_MANIFEST)
+    (src / "filter_memory.h").write_text(FILTER_HEADER)
+    (src / "model.c").write_text(FILTER_C)
+    paths = build_fmus([str(src / "manifest.toml")], out=root / "build")
+    return {p.parent.name[-1]: str(p) for p in paths}
+
+
+def closed_form(k: np.ndarray, a: float, u: float = 1.0) -> np.ndarray:
+    """y_k of y_k = a y_(k-1) + (1 - a) u from y_(-1) = 0: u (1 - a^(k + 1))."""
+    return u * (1.0 - a ** (k + 1.0))
+
+
+class Slave:
+    """A Co-Simulation instance of a built FMU through FMPy's low-level classes."""
+
+    def __init__(self, path: str, fmi_version: str) -> None:
+        self.md = read_model_description(path)
+        self.dir = extract(path)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.type = {v.name: v.type for v in self.md.modelVariables}
+        self.messages: list[str] = []
+        args = {"guid": self.md.guid, "unzipDirectory": self.dir,
+                "modelIdentifier": self.md.coSimulation.modelIdentifier, "instanceName": "s"}
+        self.v = fmi_version
+        if fmi_version == "2":
+            self.fmu = FMU2Slave(**args)
+            self.fmu.instantiate(loggingOn=False)
+        else:
+            self.fmu = FMU3Slave(**args)
+            self.fmu.instantiate(loggingOn=False, logMessage=self._log3)
+        self.fmu.fmiCallLogger = None
+
+    def _log3(self, env: object, status: int, cat: bytes, msg: bytes) -> None:
+        self.messages.append(msg.decode())
+
+    def set(self, **values: float | bool) -> None:
+        for name, x in values.items():
+            t, vr = self.type[name], [self.vr[name]]
+            if t in ("Real", "Float64"):
+                (self.fmu.setReal if self.v == "2" else self.fmu.setFloat64)(vr, [float(x)])
+            elif t in ("Integer", "Int32"):
+                (self.fmu.setInteger if self.v == "2" else self.fmu.setInt32)(vr, [int(x)])
+            else:
+                self.fmu.setBoolean(vr, [bool(x)])
+
+    def get(self, name: str) -> float:
+        t, vr = self.type[name], [self.vr[name]]
+        if t in ("Real", "Float64"):
+            return float((self.fmu.getReal if self.v == "2" else self.fmu.getFloat64)(vr)[0])
+        if t in ("Integer", "Int32"):
+            return float((self.fmu.getInteger if self.v == "2" else self.fmu.getInt32)(vr)[0])
+        return float(self.fmu.getBoolean(vr)[0])
+
+    def init(self, t0: float = 0.0, **params: float | bool) -> None:
+        if self.v == "2":
+            self.fmu.setupExperiment(startTime=t0)
+            self.set(**params)
+            self.fmu.enterInitializationMode()
+            self.fmu.exitInitializationMode()
+        else:
+            self.set(**params)
+            self.fmu.enterInitializationMode(startTime=t0)
+            self.fmu.exitInitializationMode()
+
+    def step(self, t: float, h: float) -> None:
+        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+
+    def close(self) -> None:
+        with contextlib.suppress(FMICallException):   # not allowed in some states
+            self.fmu.terminate()
+        self.fmu.freeInstance()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@pytest.fixture(params=["2", "3"])
+def filter_slave(request: pytest.FixtureRequest, filter_fmus: dict[str, str]) -> Iterator[Slave]:
+    s = Slave(filter_fmus[request.param], request.param)
+    yield s
+    s.close()
+
+
+def test_sampled_model_validates(filter_fmus: dict[str, str]) -> None:
+    for path in filter_fmus.values():
+        assert validate_fmu(path) == []
+
+
+@pytest.mark.parametrize("n_per_step", [1, 3])
+def test_cs_samples_at_t0_plus_k_ts(filter_slave: Slave, n_per_step: int) -> None:
+    """DoStep(t, n Ts) runs the samples at t, ..., t + (n - 1) Ts with the input set before
+    the call: after the j-th step the output is the closed form at k = n (j + 1) - 1."""
+    a, ts, t0 = 0.8, 2e-3, 0.25
+    s = filter_slave
+    s.init(t0, a=a, Ts=ts)
+    s.set(u=1.0)
+    t = t0
+    for j in range(10):
+        s.step(t, n_per_step * ts)
+        t = t0 + (j + 1) * n_per_step * ts
+        k = n_per_step * (j + 1) - 1
+        assert s.get("n_samples") == k + 1
+        assert s.get("y") == pytest.approx(float(closed_form(np.array(k), a)), rel=1e-14)
+        assert s.get("t_last") == pytest.approx(t0 + k * ts, abs=1e-12)
+        assert s.get("time") == pytest.approx(t, abs=1e-12)
+
+
+def test_cs_rejects_a_step_that_is_not_a_multiple(filter_slave: Slave) -> None:
+    s = filter_slave
+    s.init(0.0, Ts=1e-3)
+    s.step(0.0, 2e-3)   # a multiple: fine
+    for h in (1.5e-3, 1e-3 * (1 + 1e-7), 0.4e-3):
+        with pytest.raises(FMICallException):
+            s.step(2e-3, h)
+    # the instance is still usable and a rounding-level deviation is accepted
+    s.step(2e-3, 1e-3 * (1 + 1e-12))
+    assert s.get("n_samples") == 3
+
+
+def test_cs_rejection_message_names_ts_and_step(filter_fmus: dict[str, str]) -> None:
+    s = Slave(filter_fmus["3"], "3")
+    try:
+        s.init(0.0, Ts=1e-3)
+        with pytest.raises(FMICallException):
+            s.step(0.0, 1.5e-3)
+        text = " ".join(s.messages)
+        assert "Ts = 0.001" in text and "0.0015" in text and "multiple" in text
+    finally:
+        s.close()
+
+
+def test_cs_fmpy_simulate_matches_closed_form(filter_fmus: dict[str, str]) -> None:
+    a = 0.9
+    for path in filter_fmus.values():
+        res = simulate_fmu(path, fmi_type="CoSimulation", stop_time=0.05, step_size=1e-3,
+                           output_interval=1e-3, start_values={"a": a},
+                           input=np.array([(0.0, 1.0)], dtype=[("time", float), ("u", float)]))
+        # FMPy records the outputs after each DoStep(t_j, Ts): the sample at t_j
+        k = np.arange(len(res) - 1)
+        np.testing.assert_allclose(res["y"][1:], closed_form(k, a), rtol=1e-13)
+
+
+def test_me_announces_sample_instants_as_time_events(filter_fmus: dict[str, str]) -> None:
+    """FMPy's Model Exchange loop (Euler, step larger than Ts) stops at every time event."""
+    a, ts = 0.7, 1e-3
+    for path in filter_fmus.values():
+        res = simulate_fmu(path, fmi_type="ModelExchange", solver="Euler", stop_time=0.02,
+                           step_size=5e-3, output_interval=5e-3, record_events=True,
+                           start_values={"a": a, "Ts": ts},
+                           input=np.array([(0.0, 1.0)], dtype=[("time", float), ("u", float)]))
+        assert len(res) > 20   # the events at the 1 ms instants are recorded
+        last = {}
+        for row in res:   # value after the last event at each time
+            last[round(float(row["time"]), 9)] = (row["n_samples"], row["y"])
+        for t, (n, y) in last.items():
+            k = math.floor(t / ts + 1e-6)
+            assert n == k + 1, (path, t)
+            assert y == pytest.approx(float(closed_form(np.array(k), a)), rel=1e-12)
+
+
+def test_fmu_state_holds_the_model_memory(filter_slave: Slave) -> None:
+    s = filter_slave
+    s.init(0.0, a=0.5)
+    s.set(u=1.0)
+    for j in range(3):
+        s.step(j * 1e-3, 1e-3)
+    state = s.fmu.getFMUState()
+    s.set(u=-2.0)
+    s.step(3e-3, 2e-3)
+    after = (s.get("y"), s.get("n_samples"))
+    s.fmu.setFMUState(state)
+    assert s.get("n_samples") == 3 and s.get("y") == pytest.approx(0.875, rel=1e-15)
+    s.set(u=-2.0)
+    s.step(3e-3, 2e-3)
+    assert (s.get("y"), s.get("n_samples")) == after
+    # serialized round trip
+    blob = s.fmu.serializeFMUState(state)
+    restored = s.fmu.deserializeFMUState(blob)
+    s.fmu.setFMUState(restored)
+    assert s.get("n_samples") == 3 and s.get("y") == pytest.approx(0.875, rel=1e-15)
+    s.fmu.freeFMUState(restored)
+    s.fmu.freeFMUState(state)
+
+
+def test_reset_zeroes_the_memory(filter_slave: Slave) -> None:
+    s = filter_slave
+    s.init(0.0, a=0.5)
+    s.set(u=1.0)
+    s.step(0.0, 3e-3)
+    assert s.get("n_samples") == 3
+    s.fmu.reset()
+    s.init(0.0, a=0.5)
+    assert s.get("n_samples") == 0 and s.get("y") == 0.0
+
+
+def test_manifest_rules_of_sampled_models(tmp_path: Path) -> None:
+    base = tmp_path / "M"
+    base.mkdir()
+    (base / "filter_memory.h").write_text(FILTER_HEADER)
+    (base / "model.c").write_text(FILTER_C)
+
+    def load(text: str) -> None:
+        (base / "manifest.toml").write_text(text)
+        load_manifest(base / "manifest.toml")
+
+    load(FILTER_MANIFEST)
+    cases = {
+        'sample_period = "a"': "unit 's'",
+        'sample_period = "nope"': "no such variable",
+        'memory = { header = "missing.h", type = "FilterMemory" }': "does not exist",
+        'memory = { header = "filter_memory.h", type = "Filter;Memory" }': "C type",
+    }
+    for line, expected in cases.items():
+        key = line.split(" =")[0]
+        text = "\n".join(ln if not ln.startswith(key + " =") else line
+                         for ln in FILTER_MANIFEST.splitlines())
+        with pytest.raises(ManifestError) as info:
+            load(text)
+        assert expected in str(info.value), line
+    # Ts without a positive min
+    with pytest.raises(ManifestError, match="positive 'min'"):
+        load(FILTER_MANIFEST.replace("min = 1e-6\n", ""))
+    # source lists: entries relative to the list, comments skipped, bad entries named
+    (base / "lib").mkdir()
+    (base / "lib" / "extra.c").write_text("int extra_fn(void);\nint extra_fn(void) { return 1; }\n")
+    (base / "lib" / "sources.txt").write_text("# the library\n\nextra.c\n")
+    m_text = FILTER_MANIFEST.replace('sources = ["model.c"]',
+                                     'sources = ["model.c"]\nsource_lists = ["lib/sources.txt"]')
+    (base / "manifest.toml").write_text(m_text)
+    m = load_manifest(base / "manifest.toml")
+    assert [p.name for p in m.sources] == ["model.c", "extra.c"]
+    (base / "lib" / "sources.txt").write_text("extra.c\nmissing.c\n")
+    with pytest.raises(ManifestError, match="line 2: 'missing.c' does not exist"):
+        load_manifest(base / "manifest.toml")
