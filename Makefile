@@ -3,7 +3,7 @@ VENV   := .venv
 EXO    := $(VENV)/bin/exo
 PYTEST := $(VENV)/bin/pytest
 
-.PHONY: setup fmus demo test test-fast bench lint clean
+.PHONY: setup fmus demo test test-fast bench lint clean firmware flash
 
 setup:
 	@bash tools/setup.sh
@@ -29,3 +29,6 @@ lint: setup
 
 clean:
 	rm -rf build
+
+# Arduino DUE firmware: `make firmware`, `make flash PORT=...` (firmware/due/firmware.mk).
+include firmware/due/firmware.mk
