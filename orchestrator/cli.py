@@ -31,6 +31,24 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _build_native(args: argparse.Namespace) -> int:
+    from orchestrator.master import build_native
+
+    print(build_native(force=args.force))
+    return 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from orchestrator.master import run_system
+
+    out = Path(args.out) if args.out else BUILD_DIR / "simulate" / Path(args.system).stem
+    result, metrics = run_system(args.system, out, args.set)
+    print(f"exo simulate: {Path(args.system).name}: {result.time[-1] - result.time[0]:g} s "
+          f"simulated in {result.wall_time:.3g} s ({result.real_time_factor:.0f}x real time)")
+    print(f"exo simulate: results in {out.resolve()} (metrics: {metrics.name})")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="exo", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -42,6 +60,18 @@ def make_parser() -> argparse.ArgumentParser:
     fmus.add_argument("--out", default=str(BUILD_DIR), help="build directory")
     fmus.add_argument("--force", action="store_true", help="rebuild even if up to date")
     fmus.set_defaults(func=_build_fmus)
+    native = build_sub.add_parser("native", help="compile the master's native loop "
+                                  "(build/native/master.so)")
+    native.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    native.set_defaults(func=_build_native)
+
+    sim = sub.add_parser("simulate", help="co-simulate a system description (TOML)")
+    sim.add_argument("system", help="system file (e.g. examples/systems/plant_arm.toml)")
+    sim.add_argument("--out", default=None, help="output directory "
+                     "(default build/simulate/<system>)")
+    sim.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                     help="override FMU.PARAMETER=VALUE or system.KEY=VALUE (repeatable)")
+    sim.set_defaults(func=_simulate)
 
     demo = sub.add_parser("demo", help="run the default demo")
     demo.add_argument("--out", default=str(BUILD_DIR / "demo"), help="output directory")

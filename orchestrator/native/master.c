@@ -1,0 +1,1007 @@
+/*
+ * master.c - the native inner loop of the co-simulation master (DESIGN.md, contract 6).
+ *
+ * The Python orchestrator (orchestrator/master.py) checks a system description, decides
+ * everything (which value is read from which FMU, in which order, the signal tables, the
+ * event times) and configures this loop through the exo_master_* functions; the loop then
+ * runs without Python:
+ *
+ *  - FMU binaries (FMI 2.0) are loaded with dlopen and called directly;
+ *  - the continuous states of all Model Exchange FMUs form one vector integrated by
+ *    SUNDIALS CVODE (BDF, Newton iteration, dense direct linear solver, difference-quotient
+ *    Jacobian), with the event indicators of all ME FMUs as CVODE root functions (state
+ *    events), fmi2CompletedIntegratorStep after every internal step (step events), and the
+ *    FMUs' next event times, the table breakpoints of zero-order-hold signals and the sample
+ *    instants of the Co-Simulation FMUs as stop times (time events);
+ *  - Co-Simulation FMUs are stepped at their sample instants t0 + k h (integer k, no drift)
+ *    with the inputs at that instant; their outputs are held (zero-order hold) until their
+ *    next step;
+ *  - signals and noise are tables (time, value) interpolated by zero-order hold or linearly;
+ *  - the requested variables are written at the output instants t0 + j dt_out into a
+ *    row-major array the caller owns (values at an event instant are the ones after it).
+ *
+ * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
+ * input port writes slot + signal table + noise table to an FMU input.  The continuous
+ * schedule is the sequence of reads and writes for the ME FMUs in an order where every
+ * value is read after everything it depends on (no algebraic loop; checked in Python).
+ */
+#define _POSIX_C_SOURCE 200809L
+
+#include <dlfcn.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2FunctionTypes.h"
+
+#include <cvode/cvode.h>
+#include <nvector/nvector_serial.h>
+#include <sundials/sundials_context.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#define EXO_API __attribute__((visibility("default")))
+#define ERR_LEN 2048
+
+enum { KIND_ME = 0, KIND_CS = 1 };
+enum { TYPE_REAL = 0, TYPE_INTEGER = 1, TYPE_BOOLEAN = 2 };
+enum { TABLE_ZOH = 0, TABLE_LINEAR = 1 };
+
+typedef struct {
+    fmi2InstantiateTYPE *instantiate;
+    fmi2FreeInstanceTYPE *free_instance;
+    fmi2SetupExperimentTYPE *setup_experiment;
+    fmi2EnterInitializationModeTYPE *enter_init;
+    fmi2ExitInitializationModeTYPE *exit_init;
+    fmi2TerminateTYPE *terminate;
+    fmi2GetRealTYPE *get_real;
+    fmi2GetIntegerTYPE *get_integer;
+    fmi2GetBooleanTYPE *get_boolean;
+    fmi2SetRealTYPE *set_real;
+    fmi2SetIntegerTYPE *set_integer;
+    fmi2SetBooleanTYPE *set_boolean;
+    /* Model Exchange */
+    fmi2SetTimeTYPE *set_time;
+    fmi2SetContinuousStatesTYPE *set_states;
+    fmi2GetContinuousStatesTYPE *get_states;
+    fmi2GetDerivativesTYPE *get_derivatives;
+    fmi2GetEventIndicatorsTYPE *get_event_indicators;
+    fmi2EnterEventModeTYPE *enter_event_mode;
+    fmi2NewDiscreteStatesTYPE *new_discrete_states;
+    fmi2EnterContinuousTimeModeTYPE *enter_continuous_time_mode;
+    fmi2CompletedIntegratorStepTYPE *completed_integrator_step;
+    /* Co-Simulation */
+    fmi2DoStepTYPE *do_step;
+} Fmi2Api;
+
+typedef struct {
+    int type;
+    unsigned vr;
+    double value;
+} StartValue;
+
+struct Master;
+
+typedef struct {
+    struct Master *master;
+    char name[128];
+    char lib_path[1024];
+    char identifier[256];
+    char guid[256];
+    char resource_uri[1100];
+    int kind;
+    size_t nx, nz;
+    size_t x_off, z_off;
+    double period;                /* CS: sample period */
+    long long k_step;             /* CS: index of the next sample instant */
+    void *lib;
+    Fmi2Api api;
+    fmi2Component c;
+    fmi2CallbackFunctions cb;
+    StartValue *starts;
+    size_t n_starts, cap_starts;
+    int initialized;
+    double next_event_time;       /* ME: FMU time event, INFINITY if none */
+} Fmu;
+
+typedef struct {
+    double *t, *v;
+    size_t n;
+    int mode;
+    size_t cursor;
+} Table;
+
+typedef struct {
+    int fmu;
+    unsigned vr;
+    int type;
+} Ref;
+
+typedef struct {
+    Ref ref;
+    int src_slot, table, noise;   /* -1: none */
+} Port;
+
+struct Master {
+    char error[ERR_LEN];
+    char last_log[ERR_LEN];
+    Fmu *fmus;
+    size_t n_fmus, cap_fmus;
+    Table *tables;
+    size_t n_tables, cap_tables;
+    Ref *slots;                   /* which variable a slot is read from */
+    double *slot_value;
+    size_t n_slots, cap_slots;
+    Port *ports;
+    size_t n_ports, cap_ports;
+    int *schedule;                /* >= 0: read slot; < 0: write port (-op - 1) */
+    size_t n_schedule;
+    Ref *records;
+    size_t n_records, cap_records;
+    double *event_times;          /* sorted time events (breakpoints of ZOH signals) */
+    size_t n_event_times, event_cursor;
+    int left_limit;               /* ZOH lookups take the left limit (inside a segment) */
+    /* run state */
+    size_t nx, nz;
+    double *zbuf;
+    long long n_rhs, n_roots_calls, n_steps, n_state_events, n_step_events, n_time_events,
+        n_cs_steps, n_reinit;
+};
+
+typedef struct Master Master;
+
+/* ---- errors and logging --------------------------------------------------------------- */
+
+static void set_error(Master *m, const char *fmt, ...)
+{
+    va_list ap;
+    char buf[ERR_LEN];
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    if (m->last_log[0]) {
+        snprintf(m->error, sizeof m->error, "%.1000s (FMU log: %.1000s)", buf, m->last_log);
+    } else {
+        snprintf(m->error, sizeof m->error, "%s", buf);
+    }
+}
+
+static void fmu_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                       fmi2String category, fmi2String message, ...)
+{
+    Fmu *f = (Fmu *)env;
+    va_list ap;
+    char text[ERR_LEN / 2];
+    (void)category;
+    if (f == NULL || status < fmi2Warning) return;
+    va_start(ap, message);
+    vsnprintf(text, sizeof text, message ? message : "", ap);
+    va_end(ap);
+    snprintf(f->master->last_log, sizeof f->master->last_log, "%s: %s",
+             instance ? instance : f->name, text);
+}
+
+static int check(Master *m, Fmu *f, fmi2Status st, const char *call, double t)
+{
+    if (st <= fmi2Warning) return 0;
+    set_error(m, "FMU '%s': %s returned status %d at t = %.9g", f->name, call, (int)st, t);
+    return -1;
+}
+
+#define CHECK(f, call, t) \
+    do { if (check(m, (f), (call), #call, (t))) return -1; } while (0)
+
+/* ---- growable arrays ------------------------------------------------------------------ */
+
+static int grow(void **p, size_t *cap, size_t need, size_t size)
+{
+    void *q;
+    size_t ncap;
+    if (need <= *cap) return 0;
+    ncap = *cap ? 2 * *cap : 8;
+    while (ncap < need) ncap *= 2;
+    q = realloc(*p, ncap * size);
+    if (!q) return -1;
+    *p = q;
+    *cap = ncap;
+    return 0;
+}
+
+/* ---- public configuration API --------------------------------------------------------- */
+
+EXO_API Master *exo_master_new(void)
+{
+    return (Master *)calloc(1, sizeof(Master));
+}
+
+EXO_API const char *exo_master_error(const Master *m)
+{
+    return m->error;
+}
+
+EXO_API int exo_master_add_fmu(Master *m, const char *name, const char *lib_path,
+                               const char *identifier, const char *guid,
+                               const char *resource_uri, int kind, size_t nx, size_t nz,
+                               double period)
+{
+    Fmu *f;
+    if (grow((void **)&m->fmus, &m->cap_fmus, m->n_fmus + 1, sizeof(Fmu))) return -1;
+    f = &m->fmus[m->n_fmus];
+    memset(f, 0, sizeof *f);
+    f->master = m;
+    snprintf(f->name, sizeof f->name, "%s", name);
+    snprintf(f->lib_path, sizeof f->lib_path, "%s", lib_path);
+    snprintf(f->identifier, sizeof f->identifier, "%s", identifier);
+    snprintf(f->guid, sizeof f->guid, "%s", guid);
+    snprintf(f->resource_uri, sizeof f->resource_uri, "%s", resource_uri);
+    f->kind = kind;
+    f->nx = kind == KIND_ME ? nx : 0;
+    f->nz = kind == KIND_ME ? nz : 0;
+    f->period = period;
+    f->next_event_time = INFINITY;
+    if (kind == KIND_CS && !(period > 0.0)) {
+        set_error(m, "FMU '%s': a Co-Simulation FMU needs a sample period > 0", name);
+        return -1;
+    }
+    return (int)m->n_fmus++;
+}
+
+EXO_API int exo_master_set_start(Master *m, int fmu, int type, unsigned vr, double value)
+{
+    Fmu *f;
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus) return -1;
+    f = &m->fmus[fmu];
+    if (grow((void **)&f->starts, &f->cap_starts, f->n_starts + 1, sizeof(StartValue)))
+        return -1;
+    f->starts[f->n_starts].type = type;
+    f->starts[f->n_starts].vr = vr;
+    f->starts[f->n_starts].value = value;
+    f->n_starts++;
+    return 0;
+}
+
+EXO_API int exo_master_add_table(Master *m, const double *t, const double *v, size_t n,
+                                 int mode)
+{
+    Table *tb;
+    size_t k;
+    if (n == 0) {
+        set_error(m, "a signal table needs at least one point");
+        return -1;
+    }
+    for (k = 1; k < n; ++k) {
+        if (!(t[k] > t[k - 1])) {
+            set_error(m, "signal table %zu: times must increase strictly (t[%zu] = %g)",
+                      m->n_tables, k, t[k]);
+            return -1;
+        }
+    }
+    if (grow((void **)&m->tables, &m->cap_tables, m->n_tables + 1, sizeof(Table))) return -1;
+    tb = &m->tables[m->n_tables];
+    tb->t = (double *)malloc(n * sizeof(double));
+    tb->v = (double *)malloc(n * sizeof(double));
+    if (!tb->t || !tb->v) return -1;
+    memcpy(tb->t, t, n * sizeof(double));
+    memcpy(tb->v, v, n * sizeof(double));
+    tb->n = n;
+    tb->mode = mode;
+    tb->cursor = 0;
+    return (int)m->n_tables++;
+}
+
+EXO_API int exo_master_add_slot(Master *m, int fmu, int type, unsigned vr)
+{
+    if (grow((void **)&m->slots, &m->cap_slots, m->n_slots + 1, sizeof(Ref))) return -1;
+    m->slots[m->n_slots].fmu = fmu;
+    m->slots[m->n_slots].type = type;
+    m->slots[m->n_slots].vr = vr;
+    return (int)m->n_slots++;
+}
+
+EXO_API int exo_master_add_port(Master *m, int fmu, int type, unsigned vr, int src_slot,
+                                int table, int noise)
+{
+    Port *p;
+    if (grow((void **)&m->ports, &m->cap_ports, m->n_ports + 1, sizeof(Port))) return -1;
+    p = &m->ports[m->n_ports];
+    p->ref.fmu = fmu;
+    p->ref.type = type;
+    p->ref.vr = vr;
+    p->src_slot = src_slot;
+    p->table = table;
+    p->noise = noise;
+    return (int)m->n_ports++;
+}
+
+EXO_API int exo_master_set_schedule(Master *m, const int *ops, size_t n)
+{
+    free(m->schedule);
+    m->schedule = (int *)malloc((n ? n : 1) * sizeof(int));
+    if (!m->schedule) return -1;
+    memcpy(m->schedule, ops, n * sizeof(int));
+    m->n_schedule = n;
+    return 0;
+}
+
+EXO_API int exo_master_add_record(Master *m, int fmu, int type, unsigned vr)
+{
+    if (grow((void **)&m->records, &m->cap_records, m->n_records + 1, sizeof(Ref))) return -1;
+    m->records[m->n_records].fmu = fmu;
+    m->records[m->n_records].type = type;
+    m->records[m->n_records].vr = vr;
+    return (int)m->n_records++;
+}
+
+EXO_API int exo_master_set_event_times(Master *m, const double *t, size_t n)
+{
+    free(m->event_times);
+    m->event_times = (double *)malloc((n ? n : 1) * sizeof(double));
+    if (!m->event_times) return -1;
+    memcpy(m->event_times, t, n * sizeof(double));
+    m->n_event_times = n;
+    return 0;
+}
+
+/* ---- tables ---------------------------------------------------------------------------- */
+
+/* Index i with t[i] <= x < t[i+1] (right limit) or t[i] < x <= t[i+1] (left limit). */
+static size_t table_index(Table *tb, double x, int left)
+{
+    size_t i = tb->cursor;
+    if (i >= tb->n) i = tb->n - 1;
+    if (left) {
+        while (i > 0 && !(tb->t[i] < x)) --i;
+        while (i + 1 < tb->n && tb->t[i + 1] < x) ++i;
+    } else {
+        while (i > 0 && tb->t[i] > x) --i;
+        while (i + 1 < tb->n && tb->t[i + 1] <= x) ++i;
+    }
+    tb->cursor = i;
+    return i;
+}
+
+static double table_value(Master *m, int id, double x)
+{
+    Table *tb = &m->tables[id];
+    size_t i;
+    if (tb->n == 1 || x <= tb->t[0]) return tb->v[0];
+    if (x >= tb->t[tb->n - 1] && !(m->left_limit && x == tb->t[tb->n - 1]))
+        return tb->v[tb->n - 1];
+    i = table_index(tb, x, m->left_limit);
+    if (tb->mode == TABLE_ZOH || i + 1 >= tb->n) return tb->v[i];
+    {
+        const double w = (x - tb->t[i]) / (tb->t[i + 1] - tb->t[i]);
+        return tb->v[i] + w * (tb->v[i + 1] - tb->v[i]);
+    }
+}
+
+/* ---- value transfer ------------------------------------------------------------------- */
+
+static int read_value(Master *m, const Ref *r, double t, double *out)
+{
+    Fmu *f = &m->fmus[r->fmu];
+    fmi2Status st;
+    const fmi2ValueReference vr = r->vr;
+    if (r->type == TYPE_REAL) {
+        st = f->api.get_real(f->c, &vr, 1, out);
+    } else if (r->type == TYPE_INTEGER) {
+        fmi2Integer i = 0;
+        st = f->api.get_integer(f->c, &vr, 1, &i);
+        *out = (double)i;
+    } else {
+        fmi2Boolean b = fmi2False;
+        st = f->api.get_boolean(f->c, &vr, 1, &b);
+        *out = b ? 1.0 : 0.0;
+    }
+    if (st > fmi2Warning) {
+        set_error(m, "FMU '%s': reading value reference %u returned status %d at t = %.9g",
+                  f->name, vr, (int)st, t);
+        return -1;
+    }
+    return 0;
+}
+
+static int write_value(Master *m, const Ref *r, double value, double t)
+{
+    Fmu *f = &m->fmus[r->fmu];
+    fmi2Status st;
+    const fmi2ValueReference vr = r->vr;
+    if (r->type == TYPE_REAL) {
+        st = f->api.set_real(f->c, &vr, 1, &value);
+    } else if (r->type == TYPE_INTEGER) {
+        const fmi2Integer i = (fmi2Integer)lround(value);
+        st = f->api.set_integer(f->c, &vr, 1, &i);
+    } else {
+        const fmi2Boolean b = value > 0.5 ? fmi2True : fmi2False;
+        st = f->api.set_boolean(f->c, &vr, 1, &b);
+    }
+    if (st > fmi2Warning) {
+        set_error(m, "FMU '%s': setting value reference %u to %.9g returned status %d at "
+                  "t = %.9g", f->name, vr, value, (int)st, t);
+        return -1;
+    }
+    return 0;
+}
+
+static double port_value(Master *m, const Port *p, double t)
+{
+    double v = p->src_slot >= 0 ? m->slot_value[p->src_slot] : 0.0;
+    if (p->table >= 0) v += table_value(m, p->table, t);
+    if (p->noise >= 0) v += table_value(m, p->noise, t);
+    return v;
+}
+
+static int write_port(Master *m, int port, double t)
+{
+    const Port *p = &m->ports[port];
+    return write_value(m, &p->ref, port_value(m, p, t), t);
+}
+
+/* The continuous schedule: ME outputs and inputs in dependency order. */
+static int run_schedule(Master *m, double t)
+{
+    size_t k;
+    for (k = 0; k < m->n_schedule; ++k) {
+        const int op = m->schedule[k];
+        if (op >= 0) {
+            if (read_value(m, &m->slots[op], t, &m->slot_value[op])) return -1;
+        } else if (write_port(m, -op - 1, t)) {
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* Set time and states of every ME FMU, then propagate through the schedule. */
+static int set_continuous(Master *m, double t, const double *x)
+{
+    size_t i;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME) continue;
+        CHECK(f, f->api.set_time(f->c, t), t);
+        if (f->nx) CHECK(f, f->api.set_states(f->c, x + f->x_off, f->nx), t);
+    }
+    return run_schedule(m, t);
+}
+
+/* ---- CVODE callbacks ------------------------------------------------------------------- */
+
+static int rhs(realtype t, N_Vector y, N_Vector ydot, void *user)
+{
+    Master *m = (Master *)user;
+    double *dx = N_VGetArrayPointer(ydot);
+    size_t i;
+    m->n_rhs++;
+    if (set_continuous(m, t, N_VGetArrayPointer(y))) return -1;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME || !f->nx) continue;
+        CHECK(f, f->api.get_derivatives(f->c, dx + f->x_off, f->nx), t);
+    }
+    return 0;
+}
+
+static int roots(realtype t, N_Vector y, realtype *g, void *user)
+{
+    Master *m = (Master *)user;
+    size_t i;
+    m->n_roots_calls++;
+    if (set_continuous(m, t, N_VGetArrayPointer(y))) return -1;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME || !f->nz) continue;
+        CHECK(f, f->api.get_event_indicators(f->c, g + f->z_off, f->nz), t);
+    }
+    return 0;
+}
+
+static void cvode_error(int code, const char *module, const char *function, char *msg,
+                        void *user)
+{
+    Master *m = (Master *)user;
+    if (m->error[0] == '\0') {
+        snprintf(m->error, sizeof m->error, "CVODE (%s.%s, code %d): %s", module, function,
+                 code, msg);
+    }
+}
+
+/* ---- loading and initialisation ------------------------------------------------------- */
+
+static void *sym(Master *m, Fmu *f, const char *name, int required)
+{
+    void *p = dlsym(f->lib, name);
+    if (!p && required && m->error[0] == '\0') {
+        set_error(m, "FMU '%s': %s has no function %s", f->name, f->lib_path, name);
+    }
+    return p;
+}
+
+static int load_fmu(Master *m, Fmu *f)
+{
+    Fmi2Api *a = &f->api;
+    f->lib = dlopen(f->lib_path, RTLD_NOW | RTLD_LOCAL);
+    if (!f->lib) {
+        set_error(m, "FMU '%s': cannot load %s: %s", f->name, f->lib_path, dlerror());
+        return -1;
+    }
+#define LOAD(field, name) *(void **)(&a->field) = sym(m, f, name, 1)
+    LOAD(instantiate, "fmi2Instantiate");
+    LOAD(free_instance, "fmi2FreeInstance");
+    LOAD(setup_experiment, "fmi2SetupExperiment");
+    LOAD(enter_init, "fmi2EnterInitializationMode");
+    LOAD(exit_init, "fmi2ExitInitializationMode");
+    LOAD(terminate, "fmi2Terminate");
+    LOAD(get_real, "fmi2GetReal");
+    LOAD(get_integer, "fmi2GetInteger");
+    LOAD(get_boolean, "fmi2GetBoolean");
+    LOAD(set_real, "fmi2SetReal");
+    LOAD(set_integer, "fmi2SetInteger");
+    LOAD(set_boolean, "fmi2SetBoolean");
+    if (f->kind == KIND_ME) {
+        LOAD(set_time, "fmi2SetTime");
+        LOAD(set_states, "fmi2SetContinuousStates");
+        LOAD(get_states, "fmi2GetContinuousStates");
+        LOAD(get_derivatives, "fmi2GetDerivatives");
+        LOAD(get_event_indicators, "fmi2GetEventIndicators");
+        LOAD(enter_event_mode, "fmi2EnterEventMode");
+        LOAD(new_discrete_states, "fmi2NewDiscreteStates");
+        LOAD(enter_continuous_time_mode, "fmi2EnterContinuousTimeMode");
+        LOAD(completed_integrator_step, "fmi2CompletedIntegratorStep");
+    } else {
+        LOAD(do_step, "fmi2DoStep");
+    }
+#undef LOAD
+    if (m->error[0]) return -1;
+    f->cb.logger = fmu_logger;
+    f->cb.allocateMemory = calloc;
+    f->cb.freeMemory = free;
+    f->cb.stepFinished = NULL;
+    f->cb.componentEnvironment = f;
+    f->c = a->instantiate(f->name, f->kind == KIND_ME ? fmi2ModelExchange : fmi2CoSimulation,
+                          f->guid, f->resource_uri, &f->cb, fmi2False, fmi2False);
+    if (!f->c) {
+        set_error(m, "FMU '%s': fmi2Instantiate failed", f->name);
+        return -1;
+    }
+    return 0;
+}
+
+static int apply_starts(Master *m, Fmu *f, double t0)
+{
+    size_t k;
+    for (k = 0; k < f->n_starts; ++k) {
+        Ref r;
+        r.fmu = (int)(f - m->fmus);
+        r.type = f->starts[k].type;
+        r.vr = f->starts[k].vr;
+        if (write_value(m, &r, f->starts[k].value, t0)) {
+            set_error(m, "FMU '%s': cannot set start value %.9g of value reference %u "
+                      "(parameter, input or start value)", f->name, f->starts[k].value, r.vr);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* Read the outputs of CS FMUs into their slots. */
+static int read_cs_slots(Master *m, double t, int only_fmu)
+{
+    size_t s;
+    for (s = 0; s < m->n_slots; ++s) {
+        const Ref *r = &m->slots[s];
+        if (m->fmus[r->fmu].kind != KIND_CS) continue;
+        if (only_fmu >= 0 && r->fmu != only_fmu) continue;
+        if (read_value(m, r, t, &m->slot_value[s])) return -1;
+    }
+    return 0;
+}
+
+static int write_cs_ports(Master *m, double t, int only_fmu)
+{
+    size_t p;
+    for (p = 0; p < m->n_ports; ++p) {
+        const Port *port = &m->ports[p];
+        if (m->fmus[port->ref.fmu].kind != KIND_CS) continue;
+        if (only_fmu >= 0 && port->ref.fmu != only_fmu) continue;
+        if (write_port(m, (int)p, t)) return -1;
+    }
+    return 0;
+}
+
+/* Event iteration of all ME FMUs at time t (FMUs in event mode on entry when enter != 0).
+   Sets *states_changed when an FMU re-initialised its states (then x is refreshed). */
+static int me_event_iteration(Master *m, double t, double *x, int enter, int *terminate)
+{
+    size_t i;
+    int iter;
+    *terminate = 0;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME) continue;
+        CHECK(f, f->api.set_time(f->c, t), t);
+        if (enter) CHECK(f, f->api.enter_event_mode(f->c), t);
+    }
+    for (iter = 0; iter < 100; ++iter) {
+        int again = 0;
+        if (run_schedule(m, t)) return -1;
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            fmi2EventInfo ev;
+            if (f->kind != KIND_ME) continue;
+            memset(&ev, 0, sizeof ev);
+            CHECK(f, f->api.new_discrete_states(f->c, &ev), t);
+            if (ev.terminateSimulation) *terminate = 1;
+            if (ev.newDiscreteStatesNeeded) again = 1;
+            f->next_event_time = ev.nextEventTimeDefined ? ev.nextEventTime : INFINITY;
+        }
+        if (!again) break;
+    }
+    if (iter == 100) {
+        set_error(m, "event iteration did not converge at t = %.9g (100 iterations)", t);
+        return -1;
+    }
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME) continue;
+        CHECK(f, f->api.enter_continuous_time_mode(f->c), t);
+        if (f->nx) CHECK(f, f->api.get_states(f->c, x + f->x_off, f->nx), t);
+    }
+    return run_schedule(m, t);
+}
+
+static int record_row(Master *m, double t, double *row)
+{
+    size_t k;
+    for (k = 0; k < m->n_records; ++k) {
+        if (read_value(m, &m->records[k], t, &row[k])) return -1;
+    }
+    return 0;
+}
+
+static double cs_next_sample(const Fmu *f, double t0)
+{
+    return t0 + (double)f->k_step * f->period;
+}
+
+/* ---- the run ---------------------------------------------------------------------------- */
+
+typedef struct {
+    SUNContext ctx;
+    void *cvode;
+    N_Vector y;
+    SUNMatrix A;
+    SUNLinearSolver LS;
+} Solver;
+
+static void solver_free(Solver *s)
+{
+    if (s->cvode) CVodeFree(&s->cvode);
+    if (s->LS) SUNLinSolFree(s->LS);
+    if (s->A) SUNMatDestroy(s->A);
+    if (s->y) N_VDestroy(s->y);
+    if (s->ctx) SUNContext_Free(&s->ctx);
+    memset(s, 0, sizeof *s);
+}
+
+static int solver_new(Master *m, Solver *s, double t0, const double *x0, double rtol,
+                      double atol, double max_step)
+{
+    size_t i;
+    if (SUNContext_Create(NULL, &s->ctx)) goto fail;
+    s->y = N_VNew_Serial((sunindextype)m->nx, s->ctx);
+    if (!s->y) goto fail;
+    for (i = 0; i < m->nx; ++i) NV_Ith_S(s->y, i) = x0[i];
+    s->cvode = CVodeCreate(CV_BDF, s->ctx);
+    if (!s->cvode) goto fail;
+    if (CVodeSetErrHandlerFn(s->cvode, cvode_error, m)) goto fail;
+    if (CVodeInit(s->cvode, rhs, t0, s->y)) goto fail;
+    if (CVodeSetUserData(s->cvode, m)) goto fail;
+    if (CVodeSStolerances(s->cvode, rtol, atol)) goto fail;
+    s->A = SUNDenseMatrix((sunindextype)m->nx, (sunindextype)m->nx, s->ctx);
+    if (!s->A) goto fail;
+    s->LS = SUNLinSol_Dense(s->y, s->A, s->ctx);
+    if (!s->LS) goto fail;
+    if (CVodeSetLinearSolver(s->cvode, s->LS, s->A)) goto fail;
+    if (max_step > 0.0 && CVodeSetMaxStep(s->cvode, max_step)) goto fail;
+    if (CVodeSetMaxNumSteps(s->cvode, 100000)) goto fail;
+    if (m->nz && CVodeRootInit(s->cvode, (int)m->nz, roots)) goto fail;
+    return 0;
+fail:
+    if (m->error[0] == '\0') set_error(m, "CVODE could not be set up (%zu states)", m->nx);
+    return -1;
+}
+
+/* Next ZOH breakpoint strictly after t (advances the cursor past times <= t). */
+static double next_table_event(Master *m, double t, double eps)
+{
+    while (m->event_cursor < m->n_event_times && m->event_times[m->event_cursor] <= t + eps)
+        m->event_cursor++;
+    return m->event_cursor < m->n_event_times ? m->event_times[m->event_cursor] : INFINITY;
+}
+
+/*
+ * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (10
+ * numbers): rows written, RHS evaluations, CVODE steps, state events, step events, time
+ * events, CS steps, solver restarts, root-function evaluations, final time.
+ * Returns 0, or -1 with exo_master_error() set.
+ */
+EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, double rtol,
+                           double atol, double max_step, double *out, size_t rows,
+                           double *stats)
+{
+    Solver s;
+    double *x = NULL, *xtmp = NULL;
+    size_t i, row = 0;
+    double t = t0;
+    int rc = -1, terminate = 0;
+    const double eps_scale = 1e-12;
+    int any_me = 0;
+    N_Vector s_ytmp = NULL;
+
+    memset(&s, 0, sizeof s);
+    m->error[0] = '\0';
+    m->last_log[0] = '\0';
+    m->n_rhs = m->n_roots_calls = m->n_steps = m->n_state_events = m->n_step_events = 0;
+    m->n_time_events = m->n_cs_steps = m->n_reinit = 0;
+    m->event_cursor = 0;
+    m->left_limit = 0;
+    if (!(t_stop > t0) || !(dt_out > 0.0)) {
+        set_error(m, "need t_stop > t0 and dt_out > 0 (got t0 = %g, t_stop = %g, dt_out = %g)",
+                  t0, t_stop, dt_out);
+        return -1;
+    }
+
+    /* layout of the joint state and event-indicator vectors */
+    m->nx = m->nz = 0;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        f->x_off = m->nx;
+        f->z_off = m->nz;
+        m->nx += f->nx;
+        m->nz += f->nz;
+        f->k_step = 0;
+    }
+    free(m->slot_value);
+    m->slot_value = (double *)calloc(m->n_slots ? m->n_slots : 1, sizeof(double));
+    x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    if (!m->slot_value || !x || !xtmp) {
+        set_error(m, "out of memory");
+        goto done;
+    }
+
+    /* instantiate, start values, initialisation mode */
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (load_fmu(m, f)) goto done;
+        if (apply_starts(m, f, t0)) goto done;
+        if (check(m, f, f->api.setup_experiment(f->c, fmi2True, rtol, t0, fmi2True, t_stop),
+                  "fmi2SetupExperiment", t0)) goto done;
+        if (check(m, f, f->api.enter_init(f->c), "fmi2EnterInitializationMode", t0)) goto done;
+        f->initialized = 1;
+    }
+    /* propagate initial values (twice: CS outputs feed ME inputs and back) */
+    for (i = 0; i < 2; ++i) {
+        if (run_schedule(m, t0)) goto done;
+        if (read_cs_slots(m, t0, -1)) goto done;
+        if (write_cs_ports(m, t0, -1)) goto done;
+    }
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (check(m, f, f->api.exit_init(f->c), "fmi2ExitInitializationMode", t0)) goto done;
+    }
+    if (read_cs_slots(m, t0, -1)) goto done;
+    for (i = 0; i < m->n_fmus; ++i) any_me |= m->fmus[i].kind == KIND_ME;
+    if (any_me && me_event_iteration(m, t0, x, 0, &terminate)) goto done;
+    if (!any_me && run_schedule(m, t0)) goto done;
+    if (m->nx) {
+        if (solver_new(m, &s, t0, x, rtol, atol, max_step)) goto done;
+        s_ytmp = N_VMake_Serial((sunindextype)m->nx, xtmp, s.ctx);
+        if (!s_ytmp) goto done;
+    }
+
+    while (!terminate) {
+        double t_next = t_stop, t_out;
+        int any_cs_due = 0;
+        const double eps = eps_scale * (fabs(t) > 1.0 ? fabs(t) : 1.0);
+
+        /* 1. the CS FMUs due now step (inputs at t), outputs held from t on */
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps) any_cs_due = 1;
+        }
+        if (any_cs_due) {
+            for (i = 0; i < m->n_fmus; ++i) {   /* Jacobi: all due FMUs see the same inputs */
+                Fmu *f = &m->fmus[i];
+                if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps &&
+                    write_cs_ports(m, t, (int)i)) goto done;
+            }
+            for (i = 0; i < m->n_fmus; ++i) {
+                Fmu *f = &m->fmus[i];
+                double h;
+                if (f->kind != KIND_CS || fabs(cs_next_sample(f, t0) - t) > eps) continue;
+                h = cs_next_sample(f, t0) + f->period - t;
+                f->k_step++;
+                if (check(m, f, f->api.do_step(f->c, t, h, fmi2True), "fmi2DoStep", t))
+                    goto done;
+                m->n_cs_steps++;
+                if (read_cs_slots(m, t, (int)i)) goto done;
+            }
+            /* the held outputs changed: an event for the ME FMUs */
+            if (any_me) {
+                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+                if (m->nx) {
+                    for (i = 0; i < m->nx; ++i) NV_Ith_S(s.y, i) = x[i];
+                    if (CVodeReInit(s.cvode, t, s.y) < 0) goto done;
+                    m->n_reinit++;
+                }
+            }
+        }
+
+        /* 2. record the output instants at t (values after the events at t) */
+        while (row < rows) {
+            t_out = t0 + (double)row * dt_out;
+            if (t_out > t + eps) break;
+            if (any_me && !m->nx && run_schedule(m, t)) goto done;
+            if (record_row(m, t, out + row * m->n_records)) goto done;
+            row++;
+        }
+        if (t >= t_stop - eps || terminate) break;
+
+        /* 3. the next stop: CS sample, FMU time event, ZOH breakpoint, end */
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            if (f->kind == KIND_CS) {
+                const double ts = cs_next_sample(f, t0);
+                if (ts < t_next) t_next = ts;
+            } else if (f->next_event_time > t + eps && f->next_event_time < t_next) {
+                t_next = f->next_event_time;
+            }
+        }
+        {
+            const double te = next_table_event(m, t, eps);
+            if (te < t_next) t_next = te;
+        }
+
+        /* 4. integrate to t_next (or to the first state or step event before it) */
+        if (m->nx == 0) {
+            /* no continuous states: the output instants before t_next are read directly */
+            while (row < rows) {
+                t_out = t0 + (double)row * dt_out;
+                if (t_out >= t_next - eps) break;
+                m->left_limit = 1;
+                for (i = 0; i < m->n_fmus; ++i) {
+                    Fmu *f = &m->fmus[i];
+                    if (f->kind == KIND_ME &&
+                        check(m, f, f->api.set_time(f->c, t_out), "fmi2SetTime", t_out))
+                        goto done;
+                }
+                if (run_schedule(m, t_out)) goto done;
+                m->left_limit = 0;
+                if (record_row(m, t_out, out + row * m->n_records)) goto done;
+                row++;
+            }
+            t = t_next;
+            m->n_time_events++;
+        } else {
+            realtype tret = t;
+            int state_event = 0, step_event = 0, time_event = 0;
+            if (CVodeSetStopTime(s.cvode, t_next) < 0) goto done;
+            for (;;) {
+                int flag;
+                m->left_limit = 1;
+                flag = CVode(s.cvode, t_next, s.y, &tret, CV_ONE_STEP);
+                m->left_limit = 0;
+                if (flag < 0) {
+                    char buf[ERR_LEN];
+                    if (m->error[0] == '\0') set_error(m, "CVODE failed (flag %d)", flag);
+                    snprintf(buf, sizeof buf, "%s", m->error);
+                    snprintf(m->error, sizeof m->error, "integration failed at t = %.9g: %.1900s",
+                             (double)tret, buf);
+                    goto done;
+                }
+                m->n_steps++;
+                /* output instants before tret: interpolated within the last step */
+                while (row < rows) {
+                    t_out = t0 + (double)row * dt_out;
+                    if (t_out >= (double)tret - eps) break;
+                    if (CVodeGetDky(s.cvode, t_out, 0, s_ytmp) < 0) {
+                        set_error(m, "CVODE could not interpolate at t = %.9g", t_out);
+                        goto done;
+                    }
+                    m->left_limit = 1;
+                    if (set_continuous(m, t_out, xtmp)) goto done;
+                    m->left_limit = 0;
+                    if (record_row(m, t_out, out + row * m->n_records)) goto done;
+                    row++;
+                }
+                /* the FMUs at the accepted step; step events */
+                for (i = 0; i < m->nx; ++i) x[i] = NV_Ith_S(s.y, i);
+                if (flag == CV_ROOT_RETURN) state_event = 1;
+                if (flag == CV_TSTOP_RETURN || (double)tret >= t_next - eps) time_event = 1;
+                m->left_limit = 1;
+                if (set_continuous(m, tret, x)) goto done;
+                m->left_limit = 0;
+                for (i = 0; i < m->n_fmus; ++i) {
+                    Fmu *f = &m->fmus[i];
+                    fmi2Boolean enter = fmi2False, term = fmi2False;
+                    if (f->kind != KIND_ME) continue;
+                    if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter,
+                                                                     &term),
+                              "fmi2CompletedIntegratorStep", tret)) goto done;
+                    if (enter) step_event = 1;
+                    if (term) terminate = 1;
+                }
+                if (state_event || step_event || time_event || terminate) break;
+            }
+            t = time_event ? t_next : (double)tret;
+            m->n_state_events += state_event;
+            m->n_step_events += step_event;
+            m->n_time_events += time_event;
+        }
+        /* ME event iteration at t (right limits of the signals); restart the solver */
+        if (any_me) {
+            if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+            if (m->nx) {
+                for (i = 0; i < m->nx; ++i) NV_Ith_S(s.y, i) = x[i];
+                if (CVodeReInit(s.cvode, t, s.y) < 0) goto done;
+                m->n_reinit++;
+            }
+        }
+    }
+    rc = 0;
+done:
+    if (stats) {
+        stats[0] = (double)row;
+        stats[1] = (double)m->n_rhs;
+        stats[2] = (double)m->n_steps;
+        stats[3] = (double)m->n_state_events;
+        stats[4] = (double)m->n_step_events;
+        stats[5] = (double)m->n_time_events;
+        stats[6] = (double)m->n_cs_steps;
+        stats[7] = (double)m->n_reinit;
+        stats[8] = (double)m->n_roots_calls;
+        stats[9] = t;
+    }
+    if (s_ytmp) N_VDestroy(s_ytmp);
+    solver_free(&s);
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->c) {
+            if (f->initialized) f->api.terminate(f->c);
+            f->api.free_instance(f->c);
+            f->c = NULL;
+        }
+        f->initialized = 0;
+    }
+    free(x);
+    free(xtmp);
+    return rc;
+}
+
+EXO_API void exo_master_free(Master *m)
+{
+    size_t i;
+    if (!m) return;
+    for (i = 0; i < m->n_fmus; ++i) {
+        free(m->fmus[i].starts);
+        if (m->fmus[i].lib) dlclose(m->fmus[i].lib);
+    }
+    for (i = 0; i < m->n_tables; ++i) {
+        free(m->tables[i].t);
+        free(m->tables[i].v);
+    }
+    free(m->fmus);
+    free(m->tables);
+    free(m->slots);
+    free(m->slot_value);
+    free(m->ports);
+    free(m->schedule);
+    free(m->records);
+    free(m->event_times);
+    free(m->zbuf);
+    free(m);
+}
