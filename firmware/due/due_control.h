@@ -28,7 +28,7 @@ struct due_hal_out {
     float theta_m_n;   /* rad, theta_m / n */
     float theta_ref;   /* rad */
     float dtheta_p;    /* rad/s */
-    float dtheta_m;    /* rad/s (theta_m/n rate) */
+    float dtheta_m;    /* rad/s, motor velocity omega_m (frame of theta_m) */
     float tau_act;     /* N m */
     float tau_vsm;     /* N m */
     float k_vsm;       /* N m/rad */
@@ -52,10 +52,12 @@ int due_control_present(void);
 uint32_t due_control_mode_count(void);
 /* Defaults of the parameters (the thesis' values). */
 void due_control_default_params(struct due_params *p);
-/* (Re)initialise the controller of p->mode at sample period ts [s]; 0 on bad input. */
-int due_control_init(const struct due_params *p, float ts);
-/* Change admittance and advantage without resetting the controller state. */
-void due_control_set_params(const struct due_params *p);
+/* (Re)initialise the controller of p->mode at sample period ts [s] with that mode's
+ * preset; writes the preset's admittance and advantage back into p.  0 on bad input. */
+int due_control_init(struct due_params *p, float ts);
+/* Change admittance and advantage without resetting the controller state; 0 (and no
+ * change) if the controller's own validation rejects them. */
+int due_control_set_params(const struct due_params *p);
 /* One control step. */
 void due_control_step(const struct due_hal_in *in, struct due_hal_out *out);
 

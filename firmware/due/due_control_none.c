@@ -23,8 +23,8 @@ void due_control_default_params(struct due_params *p)
     p->mode = 0u;
 }
 
-int due_control_init(const struct due_params *p, float ts) { return p->mode == 0u && ts > 0.0f; }
-void due_control_set_params(const struct due_params *p) { (void)p; }
+int due_control_init(struct due_params *p, float ts) { return p->mode == 0u && ts > 0.0f; }
+int due_control_set_params(const struct due_params *p) { return p->mode == 0u; }
 
 void due_control_step(const struct due_hal_in *in, struct due_hal_out *out)
 {

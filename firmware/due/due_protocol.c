@@ -34,6 +34,9 @@ size_t protocol_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t ou
             if (++code == 0xFFu) {
                 out[code_at] = code;
                 code = 1;
+                if (i + 1u == n) {
+                    return o; /* a full block ends the input: no final code byte */
+                }
                 code_at = o++;
             }
         }

@@ -88,7 +88,7 @@
     X(theta_m_n, f32, "rad", "motor angle over gear ratio theta_m/n (logged by the thesis code)") \
     X(theta_ref, f32, "rad", "link reference from the admittance filter (thesis penref)") \
     X(dtheta_p, f32, "rad/s", "link velocity estimate") \
-    X(dtheta_m, f32, "rad/s", "motor velocity estimate (after the gearbox)") \
+    X(dtheta_m, f32, "rad/s", "motor velocity estimate omega_m (frame of theta_m)") \
     X(tau_act, f32, "N.m", "interaction torque used by the high level (thesis t_int)") \
     X(tau_vsm, f32, "N.m", "VSM torque (Eq. 3.10, thesis Torque_tot)") \
     X(k_vsm, f32, "N.m/rad", "VSM stiffness (Eq. 3.11)") \

@@ -20,21 +20,34 @@ GLUE_SRC   := $(if $(CTL_SRCS),$(FW_DIR)/due_control.c,$(FW_DIR)/due_control_non
 FW_SRCS    := $(BOARD_SRCS) $(GLUE_SRC) $(CTL_SRCS)
 
 FW_ARCH    := -mcpu=cortex-m3 -mthumb -mfloat-abi=soft
+# Gain-set tables: C headers generated from firmware/control/gainsets/*.toml by codegen.gains,
+# the same the controller FMUs include.
+GEN_CTL    := build/gen/control
+FW_PYTHON  := $(if $(wildcard .venv/bin/python),.venv/bin/python,python3)
+FW_GEN     := $(if $(CTL_SRCS),$(GEN_CTL)/gainsets_all.h)
+
 FW_CFLAGS  := $(FW_ARCH) -std=c99 -O2 -g -Wall -Wextra -Werror -Wdouble-promotion -Wshadow \
               -ffunction-sections -fdata-sections -fno-common -ffp-contract=off \
-              -I$(FW_DIR) -I$(CTL_DIR) $(FW_EXTRA_CFLAGS)
+              -I$(FW_DIR) -I$(CTL_DIR) -I$(GEN_CTL) $(FW_EXTRA_CFLAGS)
 FW_LDFLAGS := $(FW_ARCH) -nostartfiles --specs=nano.specs -T$(FW_DIR)/due.ld -Wl,--gc-sections
 FW_LIBS    := -lm -lc -lgcc -lnosys
 
-.PHONY: firmware flash
-firmware: $(FW_OUT)/exo_due.bin $(FW_OUT)/exo_due_200hz.bin
+.PHONY: firmware firmware-build flash
+firmware: setup
+	@$(MAKE) --no-print-directory firmware-build
+
+# The build alone (no set-up), as the tests run it.
+firmware-build: $(FW_OUT)/exo_due.bin $(FW_OUT)/exo_due_200hz.bin
 	@bash $(FW_DIR)/size_report.sh $(FW_SIZE) $(FW_OUT)/exo_due.elf $(FW_OUT)/exo_due_200hz.elf
 
-$(FW_OUT)/exo_due.elf: $(FW_SRCS) $(wildcard $(FW_DIR)/*.h $(CTL_DIR)/*.h $(CTL_DIR)/*/*.h) $(FW_DIR)/due.ld $(wildcard $(CTL_LIST)) $(FW_DIR)/firmware.mk
+$(GEN_CTL)/gainsets_all.h: $(wildcard $(CTL_DIR)/gainsets/*.toml) codegen/gains.py
+	$(FW_PYTHON) -m codegen.gains --out $(GEN_CTL)
+
+$(FW_OUT)/exo_due.elf: $(FW_GEN) $(FW_SRCS) $(wildcard $(FW_DIR)/*.h $(CTL_DIR)/*.h $(CTL_DIR)/*/*.h) $(FW_DIR)/due.ld $(wildcard $(CTL_LIST)) $(FW_DIR)/firmware.mk
 	@mkdir -p $(FW_OUT)
 	$(FW_CC) $(FW_CFLAGS) -DDUE_CONTROL_HZ=1000u $(FW_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(FW_SRCS) $(FW_LIBS)
 
-$(FW_OUT)/exo_due_200hz.elf: $(FW_SRCS) $(wildcard $(FW_DIR)/*.h $(CTL_DIR)/*.h $(CTL_DIR)/*/*.h) $(FW_DIR)/due.ld $(wildcard $(CTL_LIST)) $(FW_DIR)/firmware.mk
+$(FW_OUT)/exo_due_200hz.elf: $(FW_GEN) $(FW_SRCS) $(wildcard $(FW_DIR)/*.h $(CTL_DIR)/*.h $(CTL_DIR)/*/*.h) $(FW_DIR)/due.ld $(wildcard $(CTL_LIST)) $(FW_DIR)/firmware.mk
 	@mkdir -p $(FW_OUT)
 	$(FW_CC) $(FW_CFLAGS) -DDUE_CONTROL_HZ=200u $(FW_LDFLAGS) -Wl,-Map=$(@:.elf=.map) -o $@ $(FW_SRCS) $(FW_LIBS)
 

@@ -81,8 +81,9 @@ void control_timer_irq(void)
         (void)due_control_init(&params, 1.0f / (float)DUE_CONTROL_HZ);
         pending_flag = 0u;
     } else if (pending_flag == 2u) {
-        params = pending;
-        due_control_set_params(&params);
+        if (due_control_set_params(&pending)) {
+            params = pending;
+        }
         pending_flag = 0u;
     }
 
