@@ -1,0 +1,278 @@
+"""Sensor conversion, VSM model, payload estimation, gain sets and the output stage of
+firmware/control against re-derivations of the thesis equations (not the C's own output)."""
+
+from __future__ import annotations
+
+import ctypes as C
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from codegen import gains
+from tests import control_lib as cl
+
+lib = cl.load()
+F32 = np.float32
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(b), 1e-12)
+
+
+# ---- sensors (section 6.3, Appendix C) ------------------------------------------------------
+
+def test_default_calibrations_are_the_appendix_c_and_eq_6_6_values() -> None:
+    p = cl.exo_params()
+    # Appendix C: 1.5201/1000 raw - 3.0754 ; -1802.1/1e6 raw + 2.1791 ; Eq. 6.6 4.626e-5 raw + 0.2458
+    expect = {"arm_gain": 1.5201e-3, "arm_offset": -3.0754, "motor_gain": -1802.1e-6,
+              "motor_offset": 2.1791, "loadcell_gain": 4.626e-5, "loadcell_offset": 0.2458}
+    for k, v in expect.items():
+        assert getattr(p, k) == pytest.approx(v, rel=1e-6), k
+    # the plant FMU uses the same defaults (its manifest)
+    man = tomllib.loads((cl.REPO / "fmus/models/ExoskeletonPlant/manifest.toml").read_text())
+    starts = {v["name"]: v.get("start") for v in man["variables"]}
+    for ours, theirs in [("arm_gain", "arm_enc_gain"), ("arm_offset", "arm_enc_offset"),
+                         ("motor_gain", "motor_enc_gain"), ("motor_offset", "motor_enc_offset"),
+                         ("loadcell_gain", "loadcell_gain"), ("loadcell_offset", "loadcell_offset")]:
+        assert getattr(p, ours) == pytest.approx(starts[theirs], rel=1e-6)
+
+
+@pytest.mark.parametrize("gain,offset,raw", [(0.001564, -3.131, 2048.0), (-0.001802, 2.179, -1.5e5),
+                                             (4.626e-5, 0.2458, -3.0e4)])
+def test_calibration_is_linear(gain: float, offset: float, raw: float) -> None:
+    cal = cl.Calibration(gain, offset)
+    assert lib.sensors_apply_calibration(C.byref(cal), raw) == pytest.approx(gain * raw + offset,
+                                                                             rel=1e-6, abs=1e-6)
+
+
+def test_ewma_matches_first_order_iir() -> None:
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=300).astype(F32)
+    f = cl.Ewma()
+    lib.sensors_init_ewma(C.byref(f), 0.1)
+    y = np.array([lib.sensors_update_ewma(C.byref(f), float(v)) for v in x])
+    # y_k = 0.1 x_k + 0.9 y_{k-1}, y_0 = x_0: lfilter with the initial condition y_{-1} = x_0
+    ref, _ = signal.lfilter([0.1], [1.0, -0.9], x.astype(float), zi=[0.9 * x[0]])
+    np.testing.assert_allclose(y, ref, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("window", [8, 2])
+def test_recursive_average_and_differentiator(window: int) -> None:
+    ts = 0.005
+    t = np.arange(400) * ts
+    x = (0.8 * np.sin(2.0 * t) * (t > 0)).astype(F32)   # x_0 = 0: primed history = zero state
+    d = cl.AvgDiff()
+    lib.sensors_init_avgdiff(C.byref(d), window)
+    avg = C.c_float()
+    v, a = [], []
+    for xv in x:
+        v.append(lib.sensors_update_avgdiff(C.byref(d), float(xv), ts, C.byref(avg)))
+        a.append(avg.value)
+    # Appendix C: a_k = (x_k + a_{k-1} + ... + a_{k-N+1}) / N  ->  N a_k - sum a_{k-i} = x_k
+    den = [float(window)] + [-1.0] * (window - 1)
+    a_ref = signal.lfilter([1.0], den, x.astype(float))
+    v_ref = np.diff(np.concatenate([[0.0], a_ref])) / ts
+    np.testing.assert_allclose(a, a_ref, atol=2e-6)
+    np.testing.assert_allclose(v, v_ref, atol=2e-3)
+    # unit DC gain: a ramp's derivative converges to the slope
+    lib.sensors_init_avgdiff(C.byref(d), window)
+    for k in range(300):
+        vel = lib.sensors_update_avgdiff(C.byref(d), 0.5 * k * ts, ts, None)
+    assert vel == pytest.approx(0.5, rel=1e-3)
+
+
+# ---- VSM model (Eqs. 4.15, 3.10, 3.11) ------------------------------------------------------
+
+def test_vsm_model_matches_eq_3_10_and_3_11() -> None:
+    vp = cl.VsmParams(15.13, 2.319e-16, 1.596, -5.151e-17)
+    poly = np.array([15.13, 2.319e-16, 1.596, -5.151e-17])
+    stiff = np.array([45.39, 4.6380e-16, 1.596])   # Eq. 3.11 as printed
+    for td in np.linspace(-0.7, 0.7, 29):
+        assert lib.vsmctl_eval_torque(C.byref(vp), td) == pytest.approx(np.polyval(poly, td),
+                                                                         rel=1e-5, abs=1e-6)
+        assert lib.vsmctl_eval_stiffness(C.byref(vp), td) == pytest.approx(
+            np.polyval(stiff, td), rel=1e-4)
+    # Eq. 4.15
+    assert lib.vsmctl_compute_deflection(270.0 * 0.6, 0.5, 270.0) == pytest.approx(0.1, rel=1e-5)
+
+
+# ---- payload (Eq. 4.20, Appendix C) ---------------------------------------------------------
+
+def test_static_payload_estimate_and_guard() -> None:
+    g = C.c_int32(-1)
+    assert lib.payload_estimate_static(1.2, 0.7, 0.1, 9.0, C.byref(g)) == pytest.approx(
+        1.2 / math.sin(0.7), rel=1e-5)
+    assert g.value == 0
+    # near theta_p = 0 the previous estimate is held instead of dividing by ~0
+    assert lib.payload_estimate_static(0.01, 0.05, 0.1, 2.5, C.byref(g)) == pytest.approx(2.5)
+    assert g.value == 1
+
+
+def test_incremental_estimator_converges_to_tau_vsm_over_sin() -> None:
+    e = cl.PayloadInc()
+    lib.payload_init_incremental(C.byref(e), 0.0)
+    theta_p, tau_pay = 1.1, 2.40          # section 7.1 payload with M = 1.1 kg
+    tau_vsm = tau_pay * math.sin(theta_p)  # Eq. 4.19 in steady state
+    ref = 0.0
+    for _ in range(400):
+        est = lib.payload_update_incremental(C.byref(e), tau_vsm, theta_p, 0.05)
+        ref = ref + 0.05 * (abs(tau_vsm) - abs(ref * math.sin(theta_p)))
+        assert est == pytest.approx(ref, rel=1e-4, abs=1e-6)
+    assert est == pytest.approx(tau_pay, rel=1e-4)
+
+
+# ---- gain sets (Appendix B) -----------------------------------------------------------------
+
+# Appendix B as printed (rounded, B.7 typo corrected), typed from the thesis.
+APPENDIX_B_PRINTED = {
+    "K1": [3.00955479863, 2.26948522723, -0.6046405500, -0.44608102976, -0.0378481374048,
+           0.050393557205, 0.042720383761, 0.008379105155, -0.000551700986, -0.001505553850,
+           -0.0019559224802, -0.00042004441978, -0.0001927435432, 5.6873468403e-05,
+           3.404150708e-05, 7.768978178e-06, 3.925977765e-06, 2.1539784905e-06],
+    "K2": [0.866660933975961, 16.6549030037834, -2.28615642443827, -6.26309227484011,
+           3.90072949202062, -1.14512070267785, 0.758196752918755, -0.287306392844755,
+           -0.296035813759342, 0.209449922775070, -0.0393598394194426, 0.0110744916899031,
+           0.0114616435068732, 0.0119396616266815, -0.0137439691664128, 0.000741491312478,
+           -0.000162036726504, -0.000199182000466, -0.000165152659197, -0.000207185193518,
+           0.000320148346465],
+    "K3": [0.003269005751, -0.00149016998, 0.000621987586, 0.00034080966757, -5.35407771882e-05,
+           -8.5878385351e-05, -3.5938548104e-05, 3.01762836605e-06, 4.2690095203e-06,
+           7.1016788301e-06, 1.7377035242e-06, -5.48962421e-08, -1.92130778515e-07,
+           -1.51357275267e-07, -3.191406921e-07, -3.12953954467e-08, -3.8600114658e-10,
+           3.392442951e-09, 2.70469618135e-09, 2.296794150e-09, 5.89433273531e-09],
+    "K4": [0.14706645545, -0.108697066299, 0.0422367250206, 0.028603138492, -0.00781255170,
+           -0.0045417378394, -0.00323156584, 0.0007039616055, 0.00047697548685, 0.0003056414877,
+           0.00016304279230, -2.811529774e-05, -2.650301471523e-05, -1.4115251339e-05,
+           -1.18512062955e-05, -3.023717266075e-06, 4.00331077015e-07, 5.3178771826e-07,
+           3.05969379498e-07, 1.8643189677e-07, 1.96492621202e-07],
+}
+
+
+def appendix_b_polynomial(name: str, c: list[float], x: float, y: float) -> float:
+    """Eqs. B.2, B.4, B.6, B.8 written out term by term."""
+    if name == "K1":
+        return (c[0] + c[1]*x + c[2]*y + c[3]*x**2 + c[4]*x*y + c[5]*y**2 + c[6]*x**3
+                + c[7]*x**2*y + c[8]*x*y**2 + c[9]*y**3 + c[10]*x**4 + c[11]*x**3*y
+                + c[12]*x**2*y**2 + c[13]*x*y**3 + c[14]*x**5 + c[15]*x**4*y + c[16]*x**3*y**2
+                + c[17]*x**2*y**3)
+    return (c[0] + c[1]*x + c[2]*y + c[3]*x**2 + c[4]*x*y + c[5]*y**2 + c[6]*x**3 + c[7]*x**2*y
+            + c[8]*x*y**2 + c[9]*y**3 + c[10]*x**4 + c[11]*x**3*y + c[12]*x**2*y**2
+            + c[13]*x*y**3 + c[14]*y**4 + c[15]*x**5 + c[16]*x**4*y + c[17]*x**3*y**2
+            + c[18]*x**2*y**3 + c[19]*x*y**4 + c[20]*y**5)
+
+
+def thesis_set() -> gains.GainSet:
+    return gains.load_gainset(gains.GAINSETS_DIR / "thesis_appendix_b.toml")
+
+
+def test_toml_coefficients_agree_with_appendix_b_as_printed() -> None:
+    s = thesis_set()
+    for g in s.gains:
+        printed = APPENDIX_B_PRINTED[g.name]
+        assert len(printed) == len(g.coefficients)
+        for a, b in zip(g.coefficients, printed):
+            assert a == pytest.approx(b, rel=1e-8, abs=1e-15), g.name
+
+
+@pytest.mark.parametrize("x,y", [(0.35, 1.596), (2.40, 2.1), (5.0, 8.0), (7.5, 15.0), (9.0, 30.0),
+                                 (1.0, 39.0)])
+def test_c_gains_match_appendix_b_polynomials(x: float, y: float) -> None:
+    ptr = lib.gainsets_find(1)
+    assert ptr
+    K = cl.farr([0.0] * 4)
+    assert lib.gainsched_eval_gains(ptr, x, y, K) == 0
+    for i, name in enumerate(("K1", "K2", "K3", "K4")):
+        ref = appendix_b_polynomial(name, APPENDIX_B_PRINTED[name], x, y)
+        # float32 evaluation of a polynomial with cancelling terms: relative to the term magnitude
+        scale = appendix_b_polynomial(name, [abs(c) for c in APPENDIX_B_PRINTED[name]],
+                                      abs(x), abs(y))
+        assert abs(K[i] - ref) <= 2e-6 * scale + 1e-9, (name, K[i], ref)
+
+
+def test_gains_clamp_outside_the_domain() -> None:
+    ptr = lib.gainsets_find(1)
+    K, Kc = cl.farr([0.0] * 4), cl.farr([0.0] * 4)
+    assert lib.gainsched_eval_gains(ptr, 50.0, 0.5, K) == 1
+    lib.gainsched_eval_gains(ptr, 9.3, 1.596, Kc)
+    assert list(K) == list(Kc)
+    assert lib.gainsets_find(999) is None
+
+
+def test_feedforward_gives_zero_steady_state_error_on_the_linear_model() -> None:
+    # Linear model Eq. 4.3 with gravity term G and stiffness k; closed loop u = -K x + F ref.
+    n, eta, kt = 270.0, 0.65, 0.0281
+    beta = eta / n**2
+    Jp, Jt, Bv, Bm = 0.0013, 1.5702e-6, 0.012, 1.86e-5
+    for G, k in [(0.35, 1.6), (2.4, 3.0), (6.0, 10.0)]:
+        K = cl.farr([0.0] * 4)
+        lib.gainsched_eval_gains(lib.gainsets_find(1), G, k, K)
+        Kv = np.array(list(K), dtype=float)
+        F = lib.gainsched_compute_feedforward(K, G, k, n, beta, kt)
+        A = np.array([[-Bv / Jp, -(G + k) / Jp, 0.0, k / (Jp * n)],
+                      [1.0, 0.0, 0.0, 0.0],
+                      [0.0, n * beta * k / Jt, -(Bm + beta * Bv) / Jt, -beta * k / Jt],
+                      [0.0, 0.0, 1.0, 0.0]])
+        B = np.array([0.0, 0.0, kt / Jt, 0.0])
+        Acl = A - np.outer(B, Kv)
+        xs = np.linalg.solve(Acl, -B * F * 1.0)    # steady state for theta_ref = 1 rad
+        assert xs[1] == pytest.approx(1.0, rel=1e-4)
+
+
+def test_monomial_order_and_schema_errors(tmp_path: Path) -> None:
+    assert gains.monomials(5, 3)[:10] == [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2), (3, 0),
+                                          (2, 1), (1, 2), (0, 3)]
+    assert len(gains.monomials(5, 3)) == 18 and len(gains.monomials(5, 5)) == 21
+    src = (gains.GAINSETS_DIR / "thesis_appendix_b.toml").read_text()
+    cases = {
+        "coefficients": src.replace("  3.00955479863725, ", "  ", 1),
+        "schema": src.replace('schema = "exo-gainset/1"', 'schema = "other"'),
+        "state": src.replace('state = "theta_p"', 'state = "theta_m"', 1),
+        "x_min < x_max": src.replace("x_max = 9.3", "x_max = -1.0"),
+    }
+    for needle, text in cases.items():
+        d = tmp_path / needle.replace(" ", "_").replace("<", "lt")
+        d.mkdir()
+        (d / "thesis_appendix_b.toml").write_text(text)
+        with pytest.raises(gains.GainSetError, match=needle.split()[0]):
+            gains.load_all(d)
+
+
+def test_generated_header_is_compiled_into_the_library() -> None:
+    assert lib.gainsets_count() == len(gains.load_all())
+
+
+# ---- output stage (Eq. 6.2, Appendix C) -----------------------------------------------------
+
+def duty_reference(u: float, I_max: float = 5.0) -> tuple[int, int, float]:
+    """Eq. 6.2 with the 10 % offset, 4095 full scale, truncation and the 4030 clamp."""
+    current = min(max(u, -I_max), I_max)
+    direction = 1 if current >= 0 else 0
+    counts = int((abs(current) / I_max + 0.1) * 4095)
+    return min(counts, 4030), direction, current
+
+
+@pytest.mark.parametrize("u", [0.0, 1e-6, -1e-6, 0.5, -0.5, 2.5, 4.4, 4.5, 4.9, 5.0, 7.0, -12.0])
+def test_duty_mapping_edge_cases(u: float) -> None:
+    op = cl.OutputParams(5.0, 0.1, 4095.0, 4030.0)
+    oc = cl.OutputCommand()
+    lib.output_map_current(C.byref(op), u, 1, C.byref(oc))
+    counts, direction, current = duty_reference(u)
+    assert (oc.duty_counts, oc.dir, oc.enable) == (counts, direction, 1)
+    assert oc.i_cmd == pytest.approx(current, rel=1e-6)
+    assert oc.duty == pytest.approx(counts / 4095.0, rel=1e-6)
+    # the 10 % offset keeps the duty above the ESCON's 1.59 % detection threshold (section 6.1.2)
+    assert oc.duty >= 0.0159
+    # the clamp at 4030 counts limits the deliverable current to (4030/4095 - 0.1) I_max
+    assert abs(oc.i_duty) <= (4030 / 4095 - 0.1) * 5.0 + 1e-5
+
+
+def test_disabled_and_nan_give_safe_output() -> None:
+    op = cl.OutputParams(5.0, 0.1, 4095.0, 4030.0)
+    for u, en in [(2.0, 0), (float("nan"), 1), (float("inf"), 1)]:
+        oc = cl.OutputCommand()
+        lib.output_map_current(C.byref(op), u, en, C.byref(oc))
+        assert (oc.enable, oc.i_cmd, oc.duty_counts) == (0, 0.0, int(0.1 * 4095))
