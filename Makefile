@@ -10,6 +10,7 @@ setup:
 
 fmus: setup
 	$(EXO) build fmus
+	$(EXO) build native
 
 demo: fmus
 	$(EXO) demo --out build/demo
