@@ -351,7 +351,7 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
     out->k_vsm = vsmctl_eval_stiffness(&vp, out->theta_d);
 
     /* ---- 4. plausibility ---- */
-    faults |= safety_check_range(theta_p, p->theta_p_min, p->theta_p_max, SAFETY_FAULT_ARM_RANGE);
+    faults |= safety_check_range(theta_p_raw, p->theta_p_min, p->theta_p_max, SAFETY_FAULT_ARM_RANGE);
     faults |= safety_check_abs(out->theta_d, p->theta_d_max, SAFETY_FAULT_DEFLECTION);
     faults |= safety_check_abs(tau_meas, p->tau_act_max, SAFETY_FAULT_INTERACTION);
     faults |= safety_check_abs(omega_p, p->omega_p_max, SAFETY_FAULT_SPEED);

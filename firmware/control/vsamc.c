@@ -107,7 +107,13 @@ void vsamc_compute_esp(const vsamc_coupler *c, const vsamc_esp_params *p, const 
     out->psi1 = e1.psi;
     out->psi2 = e2.psi;
     out->eta = qbar + phi2;
-    out->deta = dqbar + (e1.psi * dphi1 + (e1.dK_dsigma - e2.dK_dsigma) * s->dsigma - dg * s->dq) / e2.psi;
+    {
+        /* derivative of Eq. 14; the link acceleration from the model (Eq. 12 without external
+         * torque), the jerk terms (n1, d^2(D q)/dt^2) dropped */
+        const float ddq_model = (e1.K - g) / p->M;
+        out->deta = dqbar + (e1.psi * dphi1 + (e1.dK_dsigma - e2.dK_dsigma) * s->dsigma - dg * s->dq
+                             + D * (ddq_model - s->ddq_d)) / e2.psi;
+    }
     ratio = e2.psi / e1.psi;
     ubar = -p->K_p * out->eta - K_D * out->deta;                           /* Eq. 20 */
     out->tau_m = (g - D * dqbar + n0 + p->B * s->ddq_d)                   /* Eqs. 18/25 */
@@ -124,10 +130,15 @@ void vsamc_compute_espi(const vsamc_coupler *c, const vsamc_espi_params *p, cons
     const float dqbar = s->dq - s->dq_d;
     const float g = p->mgl * sinf(s->q);
     const float dg = p->mgl * cosf(s->q);
+    vsamc_elastic e1;
+    float ddqbar;
+    vsamc_eval_elastic(c, s->theta - s->q, s->sigma, &e1);
+    ddqbar = (e1.K - g) / p->M - s->ddq_d; /* link acceleration error from the model (Eq. 12) */
     out->K_e = Ke;
     out->eta = s->theta - s->q_d + (p->K_D * dqbar + p->K_P * qbar - p->M * s->ddq_d - g) / Ke;
-    out->deta = s->dtheta - s->dq_d + (p->K_P * dqbar - dg * s->dq) / Ke;
-    out->tau_m = -p->D_eta * out->deta + (p->B + p->M) * s->ddq_d - p->K_D * dqbar - p->K_P * qbar + g;
+    out->deta = s->dtheta - s->dq_d + (p->K_D * ddqbar + p->K_P * dqbar - dg * s->dq) / Ke;
+    out->tau_m = -p->D_eta * out->deta + (p->B + p->M) * s->ddq_d - p->K_D * dqbar - p->K_P * qbar + g
+                 - p->B / Ke * p->K_P * ddqbar;
 }
 
 float vsamc_compute_stiffness_pd(const vsamc_coupler *c, const vsamc_stiffness_params *p, float S_d,

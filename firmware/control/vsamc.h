@@ -11,24 +11,29 @@
  *   qbar = q - q_d, n0 = M ddq_d (Eq. 22)
  *   phi2 = K^-1( K(phi1) - g(q) + D dqbar - n0 )        equivalent deflection eta - qbar (Eq. 14, solved
  *                                                        numerically as the paper says); phi1 = theta - q
- *   dphi2 = ( psi1 dphi1 + (dK/dsigma(phi1) - dK/dsigma(phi2)) dsigma - g'(q) dq ) / psi2
+ *   dphi2 = ( psi1 dphi1 + (dK/dsigma(phi1) - dK/dsigma(phi2)) dsigma - g'(q) dq + D ddqbar ) / psi2
+ *   ddqbar = (K(phi1) - g(q)) / M - ddq_d   link acceleration error from the model (Eq. 12)
  *   eta = qbar + phi2,  deta = dqbar + dphi2
  *   ubar  = -K_p eta - K_D deta                                                   (Eq. 20, eta_d = 0)
  *   utilde = (1 - psi2/psi1) K(phi2) + (psi2/psi1) ubar                           (Eq. 19)
  *   uhat   = g(q) - D dqbar + n0 + B ddq_d                                        (Eqs. 18/25)
  *   tau_m  = uhat + utilde                                                        (Eq. 17)
- * The terms with second or higher derivatives of the link position (q'', q''', the d^2(D q)/dt^2,
- * g'' and n1, n2 terms of Eqs. 15-25) are dropped, as the paper does in its simulations.  The sign of
+ * The terms with third or higher derivatives of the link position (q''', the d^2(D q)/dt^2, g'' and
+ * n1, n2 terms of Eqs. 15-25) are dropped, as the paper does in its simulations; q'' is not measured
+ * but taken from the model (first row of Eq. 12), because dropping it too made the loop unstable
+ * with the assumed joint inertias (tests/test_control_vsamc.py).  The sign of
  * n0 follows from the target dynamics (21): perfect tracking needs K(phi1) = g + M ddq_d.
  * Gains (Eqs. 26, 27): K_D = 2 gamma_motor sqrt(B (K_p + S)), D = 2 gamma_link sqrt(M S), with S the
  * joint stiffness at zero deflection for the current gap.
  *
  * ES-pi impedance control (Eqs. 32-38) with K = K_e (eta - q) (Eq. 34), K_e = S:
  *   eta   = theta - q_d + (K_D dqbar + K_P qbar - M ddq_d - g(q)) / K_e                (Eq. 38)
- *   deta  = dtheta - dq_d + (K_P dqbar - g'(q) dq) / K_e
- *   tau_m = -D_eta deta + (B + M) ddq_d - K_D dqbar - K_P qbar + g(q)                 (Eqs. 35, 37)
+ *   deta  = dtheta - dq_d + (K_D ddqbar + K_P dqbar - g'(q) dq) / K_e
+ *   tau_m = -D_eta deta + (B + M) ddq_d - K_D dqbar - K_P qbar + g(q) - B K_P ddqbar / K_e  (Eqs. 35, 37)
+ *   ddqbar = (K(phi1) - g(q)) / M - ddq_d from the model (Eq. 12)
  * K_P, K_D are the virtual link stiffness and damping (K_q, D_q of Eq. 32), D_eta the motor damping;
- * higher-derivative terms dropped as above.  The paper's plant has g(q) but Eqs. 35/37 do not
+ * the q''' terms (B K_e^-1 K_D q''', B K_e^-1 n'') dropped as above; without the model q'' terms the
+ * linearised loop is unstable for the default gains.  The paper's plant has g(q) but Eqs. 35/37 do not
  * compensate it; the g(q) terms here make q_d the equilibrium (set m g l = 0 for the printed law).
  *
  * Stiffness adjustment (Eqs. 28-31): Delta_d from S_d = S0 (A / (A + Delta_d))^3 (Eqs. 9, 11 at zero

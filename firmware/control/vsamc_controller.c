@@ -23,7 +23,8 @@ void vsamc_params_set_defaults(vsamc_params *p)
     p->M = 0.25f;
     p->B = 0.3f;
     p->mgl = 2.0f * 9.81f * 0.3f;
-    p->K_p = 10000.0f;        /* VSA-MC simulation tests */
+    p->K_p = 1000.0f;         /* assumption: the paper uses 10000 with its (unpublished) inertias; with the
+                                 assumed M, B the push-through torque limits it (README) */
     p->gamma_link = 1.0f;     /* gamma_1 */
     p->gamma_motor = 1.0f;    /* gamma_2 */
     p->K_P_imp = 200.0f;      /* assumption: virtual stiffness */

@@ -11,7 +11,7 @@
  * generated inside) and the desired stiffness S_d.  Signs: phi = theta - q, positive elastic torque
  * drives q positive (VSA-MC Eq. 12).  Faults (safety.h) force tau_m = tau_sigma = 0, enable = 0.
  * Defaults are those of fmus/models/MagneticVSAJoint (assumptions there) and the paper's gains
- * K_p = 10000, gamma_1 = gamma_2 = 1, gamma_sigma = 1.
+ * gamma_1 = gamma_2 = 1, gamma_sigma = 1 (K_p = 1000 instead of the paper's 10000, see README).
  */
 #ifndef VSAMC_CONTROLLER_H
 #define VSAMC_CONTROLLER_H
