@@ -49,6 +49,39 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _telemetry_record(args: argparse.Namespace) -> int:
+    from orchestrator import telemetry
+
+    commands = []
+    for spec in args.command or []:
+        name, *vals = spec.split(":")
+        commands.append((name.upper(), tuple(float(v) for v in vals if v)))
+    out = Path(args.out)
+    metrics = telemetry.record(args.port, out, args.duration, baud=args.baud,
+                               control_hz=args.rate, commands=commands)
+    for key in sorted(metrics):
+        print(f"  {key:30s} {metrics[key]: .6g}")
+    print(f"exo telemetry: time series and metrics.json in {out.resolve()}")
+    return 0
+
+
+def _pil(args: argparse.Namespace) -> int:
+    from orchestrator import pil
+
+    if args.trace:
+        trace = pil.trace_from_results(Path(args.trace))
+    else:
+        trace = pil.generated_trace(args.steps, seed=args.seed)
+    modes = [pil.MODES.index(m) for m in args.modes] if args.modes else range(len(pil.MODES))
+    out = Path(args.out)
+    metrics = pil.run(Path(args.elf), trace, modes, out=out, cost_every=args.cost_every)
+    for key in sorted(metrics):
+        if key.startswith(("cpu_share_1khz_", "max_abs_diff_")):
+            print(f"  {key:45s} {metrics[key]: .6g}")
+    print(f"exo pil: metrics.json in {out.resolve()}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="exo", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -77,6 +110,29 @@ def make_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default=str(BUILD_DIR / "demo"), help="output directory")
     demo.add_argument("--fmi-version", choices=("2", "3"), default="2")
     demo.set_defaults(func=_demo)
+
+    tel = sub.add_parser("telemetry", help="DUE telemetry (firmware/due/due_protocol.h)")
+    tel_sub = tel.add_subparsers(dest="what", required=True)
+    rec = tel_sub.add_parser("record", help="record a run from the board into result files")
+    rec.add_argument("--port", required=True, help="serial port of the telemetry link")
+    rec.add_argument("--out", default=str(BUILD_DIR / "telemetry"), help="output directory")
+    rec.add_argument("--duration", type=float, default=10.0, help="seconds to record")
+    rec.add_argument("--baud", type=int, default=921600)
+    rec.add_argument("--rate", type=float, default=None,
+                     help="control rate in Hz (default: from the board's boot frame, else 1000)")
+    rec.add_argument("--command", action="append",
+                     help="command sent first, NAME[:ARG:...], e.g. set_mode:0, arm (repeatable)")
+    rec.set_defaults(func=_telemetry_record)
+
+    pil_p = sub.add_parser("pil", help="processor in the loop: firmware ELF in an emulated Cortex-M3")
+    pil_p.add_argument("--elf", default=str(BUILD_DIR / "firmware" / "exo_due.elf"))
+    pil_p.add_argument("--trace", help="simulation result (Parquet/CSV) with the raw sensor outputs")
+    pil_p.add_argument("--steps", type=int, default=1000, help="steps of the generated trace")
+    pil_p.add_argument("--seed", type=int, default=0)
+    pil_p.add_argument("--modes", nargs="*", help="controller modes (default: all)")
+    pil_p.add_argument("--cost-every", type=int, default=10, help="count the cost of every n-th step")
+    pil_p.add_argument("--out", default=str(BUILD_DIR / "pil"), help="output directory")
+    pil_p.set_defaults(func=_pil)
     return parser
 
 

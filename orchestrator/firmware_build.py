@@ -85,7 +85,7 @@ def build_host_library(out_dir: Path | None = None, cc: str = "cc") -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = lib.with_suffix(".so.tmp")
     cmd = [cc, *flags, "-o", str(tmp), *map(str, srcs), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"host build of the firmware C failed:\n{' '.join(cmd)}\n{proc.stderr}")
     tmp.replace(lib)
@@ -100,7 +100,7 @@ def arm_toolchain() -> str | None:
 def build_firmware() -> list[Path]:
     """``make firmware-build`` (the build without set-up); returns the ELF files.  Raises with the compiler output on failure."""
     proc = subprocess.run(["make", "--no-print-directory", "firmware-build"], cwd=REPO_ROOT,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"make firmware failed:\n{proc.stdout}\n{proc.stderr}")
     return [FIRMWARE_OUT / "exo_due.elf", FIRMWARE_OUT / "exo_due_200hz.elf"]

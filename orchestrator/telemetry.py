@@ -280,11 +280,12 @@ def decode_ack(payload: bytes, proto: Protocol | None = None) -> tuple[int, int,
 
 def decode_boot(payload: bytes, proto: Protocol | None = None) -> dict[str, int]:
     proto = proto or load_protocol()
-    if len(payload) != 9 or payload[0] != proto.const("FRAME_BOOT"):
+    if len(payload) != 11 or payload[0] != proto.const("FRAME_BOOT"):
         raise ProtocolError("not a BOOT frame")
     return {"version": payload[1], "reset_type": payload[2], "watchdog_reset": payload[3],
             "control_hz": payload[4] | (payload[5] << 8), "controller_present": payload[6],
-            "mode_count": payload[7], "record_bytes": payload[8]}
+            "mode_count": payload[7], "record_bytes": payload[8], "hal_in_bytes": payload[9],
+            "hal_out_bytes": payload[10]}
 
 
 # ---- a recorded run ------------------------------------------------------------------------

@@ -30,7 +30,9 @@
 /* ---- frame types (first payload byte) ----------------------------------------- */
 #define DUE_PROTOCOL_FRAME_TELEMETRY 0x01u /* firmware -> host, one per decimated step */
 #define DUE_PROTOCOL_FRAME_ACK 0x02u       /* firmware -> host, answer to a command */
-#define DUE_PROTOCOL_FRAME_BOOT 0x03u      /* firmware -> host, once after reset */
+#define DUE_PROTOCOL_FRAME_BOOT 0x03u      /* firmware -> host, once after reset: type,
+    * version, RSTC reset type, watchdog-reset flag, control rate u16, controller present,
+    * mode count, telemetry record bytes, HAL in/out struct bytes (11 bytes) */
 #define DUE_PROTOCOL_FRAME_COMMAND 0x10u   /* host -> firmware */
 
 /* ---- commands: COMMAND frame = type, sequence u8, command id u8, arguments ------ */

@@ -60,7 +60,9 @@ static void send_boot_frame(int watchdog_reset)
     payload[6] = (uint8_t)due_control_present();
     payload[7] = (uint8_t)due_control_mode_count();
     payload[8] = (uint8_t)DUE_PROTOCOL_TELEMETRY_BYTES;
-    size_t n = protocol_frame_encode(payload, 9u, frame, sizeof frame);
+    payload[9] = (uint8_t)due_hal_in_size; /* HAL layout, checked by the host tools */
+    payload[10] = (uint8_t)due_hal_out_size;
+    size_t n = protocol_frame_encode(payload, 11u, frame, sizeof frame);
     while (board_usart_tx_busy()) {
     }
     (void)board_usart_send(frame, (uint32_t)n);
