@@ -1,0 +1,3 @@
+within ExoVSA;
+package Joint "The VSA-MC joint with a magnetic coupler (seed 001)"
+end Joint;
