@@ -82,6 +82,38 @@ def _pil(args: argparse.Namespace) -> int:
     return 0
 
 
+def _grid_list(args: argparse.Namespace) -> int:
+    from orchestrator.stability_grid import find_grid, grid_files
+
+    for name, path in grid_files().items():
+        g = find_grid(str(path))
+        print(f"{name:36s} {g.scheme:14s} {g.size:7d} configurations  {g.source}")
+    return 0
+
+
+def _grid_run(args: argparse.Namespace) -> int:
+    from orchestrator.stability_grid import run_grid
+
+    res = run_grid(args.name, Path(args.out) if args.out else None, progress=True)
+    m = res["metrics"]
+    print(f"exo grid: {m['configurations']} configurations in {m['wall_time_s']:.1f} s")
+    for r in m["ranges"]:
+        modes = ", ".join(f"{k} {r[k]}" for k in ("continuous", "sampled") if k in r)
+        print(f"  {r['name']:24s} ours: {modes}; thesis: {r.get('thesis')}")
+    print(f"exo grid: table, plots and metrics.json in {Path(res['out']).resolve()}")
+    return 0
+
+
+def _sweep_run(args: argparse.Namespace) -> int:
+    from orchestrator.sweep import run_sweep
+
+    summary = run_sweep(args.spec, Path(args.out) if args.out else None, workers=args.workers,
+                        scheduler=args.scheduler, retry_failed=args.retry_failed)
+    print(f"exo sweep: {summary['runs']} runs ({summary['ran']} run now, {summary['skipped']} "
+          f"already done, {summary['failed']} failed); results in {summary['table']}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="exo", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -133,6 +165,30 @@ def make_parser() -> argparse.ArgumentParser:
     pil_p.add_argument("--cost-every", type=int, default=10, help="count the cost of every n-th step")
     pil_p.add_argument("--out", default=str(BUILD_DIR / "pil"), help="output directory")
     pil_p.set_defaults(func=_pil)
+    grid = sub.add_parser("grid", help="linear stability grids (orchestrator/grids)")
+    grid_sub = grid.add_subparsers(dest="what", required=True)
+    grid_list = grid_sub.add_parser("list", help="list the named grids")
+    grid_list.set_defaults(func=_grid_list)
+    grid_run = grid_sub.add_parser("run", help="evaluate a grid: Parquet table, PNG maps, "
+                                   "metrics.json")
+    grid_run.add_argument("name", help="grid name (exo grid list) or a grid TOML file")
+    grid_run.add_argument("--out", default=None, help="output directory "
+                          "(default build/grids/<name>)")
+    grid_run.set_defaults(func=_grid_run)
+
+    sweep = sub.add_parser("sweep", help="batch parameter sweeps")
+    sweep_sub = sweep.add_subparsers(dest="what", required=True)
+    sweep_run = sweep_sub.add_parser("run", help="run (or resume) a sweep file")
+    sweep_run.add_argument("spec", help="sweep TOML (e.g. examples/sweeps/vsm_variants.toml)")
+    sweep_run.add_argument("--out", default=None, help="output directory "
+                           "(default build/sweeps/<name>)")
+    sweep_run.add_argument("--workers", type=int, default=None,
+                           help="local worker processes (default: CPU count)")
+    sweep_run.add_argument("--scheduler", default=None,
+                           help="Dask distributed scheduler address (tcp://host:8786)")
+    sweep_run.add_argument("--retry-failed", action="store_true",
+                           help="run again the runs recorded as failed")
+    sweep_run.set_defaults(func=_sweep_run)
     return parser
 
 

@@ -1,0 +1,402 @@
+"""Declarative stability grids (orchestrator/grids/*.toml): ``exo grid list``, ``exo grid run``.
+
+A grid file::
+
+    [grid]
+    name = "thesis.stability_exo_payload"
+    scheme = "exo_payload"              # exo_payload | adaptive | human_payload (stability.SCHEMES)
+    description = "..."
+    source = "thesis section 5.1.1, Eqs. 5.2-5.6, Fig. 5.5, Table 5.1"
+    k_L = { min = 1.0, max = 39.0, scan = 16, tol = 0.01 }  # critical-stiffness search (Eq. 5.6)
+    k_required = 20.0                   # "stable" = stable for every k_L <= k_required
+    modes = ["continuous", "sampled"]
+    # ts = 0.005                        # controller sample period (default: the C default)
+
+    [axes]                              # every combination is one configuration
+    m_h = [0.001, 0.1]                  # a list of values, or
+    G_a = { min = 0.0, max = 10.0, n = 21 }               # n points, linear (or spacing = "log")
+
+    [[ranges]]                          # stable ranges reported in metrics.json (Tables 5.1, 5.3)
+    name = "G_a_max_at_M0"
+    param = "G_a"
+    where = { M = 0.0 }
+    thesis = 2.0                        # the thesis' value ("G_a < 2"), reported beside ours
+    thesis_text = "Table 5.1, M = 0 kg: G_a < 2"
+
+    [plot]
+    x = "G_a"                           # abscissa of the stability map
+    lines = "M"                         # one curve / one row of the map per value
+
+``largest stable value`` of ``param``: the largest grid value v such that every configuration
+with ``param <= v`` (and the ``where`` values) is stable up to ``k_required``, for all the other
+axes (the worst case over human arms and admittance settings, as the thesis reads its figures).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import time
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orchestrator.paths import BUILD_DIR, REPO_ROOT
+from orchestrator.stability import PARAMS, SCHEMES, Engine, StabilityError
+
+GRIDS_DIR = REPO_ROOT / "orchestrator" / "grids"
+MODES = ("continuous", "sampled")
+CHUNK = 1500  # configurations per batch (memory: CHUNK * scan 16x16 matrices)
+
+
+@dataclass
+class Grid:
+    name: str
+    scheme: str
+    description: str
+    source: str
+    axes: dict[str, np.ndarray]
+    k_min: float = 1.0
+    k_max: float = 39.0
+    scan: int = 16
+    tol: float = 0.01
+    k_required: float = 20.0
+    modes: tuple[str, ...] = MODES
+    ts: float | None = None
+    fixed: dict[str, float] = field(default_factory=dict)
+    ranges: list[dict[str, Any]] = field(default_factory=list)
+    plot: dict[str, str] = field(default_factory=dict)
+    path: Path | None = None
+
+    @property
+    def size(self) -> int:
+        return int(np.prod([len(v) for v in self.axes.values()])) if self.axes else 1
+
+
+def _axis(name: str, spec: Any, where: str) -> np.ndarray:
+    if isinstance(spec, list):
+        if not spec or not all(isinstance(v, (int, float)) for v in spec):
+            raise StabilityError(f"{where}: axis {name} must be a non-empty list of numbers")
+        return np.asarray(spec, dtype=float)
+    if isinstance(spec, dict):
+        unknown = set(spec) - {"min", "max", "n", "spacing"}
+        if unknown or not {"min", "max", "n"} <= set(spec):
+            raise StabilityError(f"{where}: axis {name} needs min, max, n (and optionally "
+                                 f"spacing); got {sorted(spec)}")
+        lo, hi, n = float(spec["min"]), float(spec["max"]), int(spec["n"])
+        if n < 1 or hi < lo:
+            raise StabilityError(f"{where}: axis {name} needs n >= 1 and max >= min")
+        spacing = spec.get("spacing", "linear")
+        if spacing == "log":
+            if lo <= 0:
+                raise StabilityError(f"{where}: log axis {name} needs min > 0")
+            return np.geomspace(lo, hi, n)
+        if spacing != "linear":
+            raise StabilityError(f"{where}: axis {name}: spacing must be 'linear' or 'log'")
+        return np.linspace(lo, hi, n)
+    raise StabilityError(f"{where}: axis {name} must be a list or a {{min, max, n}} table")
+
+
+def load_grid(path: Path) -> Grid:
+    where = str(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise StabilityError(f"{where}: not valid TOML: {exc}") from exc
+    g = raw.get("grid")
+    if not isinstance(g, dict):
+        raise StabilityError(f"{where}: missing [grid] table")
+    for key in ("name", "scheme"):
+        if key not in g:
+            raise StabilityError(f"{where}: [grid] needs {key!r}")
+    if g["scheme"] not in SCHEMES:
+        raise StabilityError(f"{where}: scheme {g['scheme']!r} is not one of {SCHEMES}")
+    axes = {}
+    for name, spec in raw.get("axes", {}).items():
+        if name not in PARAMS or name == "k_L":
+            raise StabilityError(f"{where}: unknown axis {name!r} (k_L is searched, not an "
+                                 f"axis); known: {[p for p in PARAMS if p != 'k_L']}")
+        axes[name] = _axis(name, spec, where)
+    fixed = {}
+    for name, v in raw.get("fixed", {}).items():
+        if name not in PARAMS or name in axes:
+            raise StabilityError(f"{where}: fixed {name!r} is unknown or also an axis")
+        fixed[name] = float(v)
+    k = g.get("k_L", {})
+    modes = tuple(g.get("modes", MODES))
+    if not modes or any(m not in MODES for m in modes):
+        raise StabilityError(f"{where}: modes must be a subset of {MODES}")
+    grid = Grid(name=g["name"], scheme=g["scheme"], description=g.get("description", ""),
+                source=g.get("source", ""), axes=axes, k_min=float(k.get("min", 1.0)),
+                k_max=float(k.get("max", 39.0)), scan=int(k.get("scan", 16)),
+                tol=float(k.get("tol", 0.01)), k_required=float(g.get("k_required", 20.0)),
+                modes=modes, ts=float(g["ts"]) if "ts" in g else None, fixed=fixed,
+                ranges=list(raw.get("ranges", [])), plot=dict(raw.get("plot", {})), path=path)
+    for r in grid.ranges:
+        if r.get("kind", "largest_stable") not in ("largest_stable", "smallest_stable"):
+            raise StabilityError(f"{where}: range {r.get('name')!r}: kind must be "
+                                 f"'largest_stable' or 'smallest_stable'")
+        if r.get("param") not in axes:
+            raise StabilityError(f"{where}: range {r.get('name')!r}: param must be an axis")
+        for wk, wv in r.get("where", {}).items():
+            if wk not in axes or not np.any(np.isclose(axes[wk], wv)):
+                raise StabilityError(f"{where}: range {r.get('name')!r}: where {wk} = {wv} is "
+                                     f"not a value of an axis")
+    for key in ("x", "lines"):
+        if key in grid.plot and grid.plot[key] not in axes:
+            raise StabilityError(f"{where}: plot {key} = {grid.plot[key]!r} is not an axis")
+    return grid
+
+
+def grid_files() -> dict[str, Path]:
+    out = {}
+    for p in sorted(GRIDS_DIR.glob("*.toml")):
+        try:
+            name = tomllib.loads(p.read_text())["grid"]["name"]
+        except (tomllib.TOMLDecodeError, KeyError):
+            continue
+        out[name] = p
+    return out
+
+
+def find_grid(name_or_path: str) -> Grid:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" and p.is_file():
+        return load_grid(p)
+    files = grid_files()
+    if name_or_path not in files:
+        raise StabilityError(f"unknown grid {name_or_path!r}; known: {sorted(files)}")
+    return load_grid(files[name_or_path])
+
+
+def configurations(grid: Grid) -> dict[str, np.ndarray]:
+    names = list(grid.axes)
+    combos = np.array(list(itertools.product(*grid.axes.values())), dtype=float)
+    cfg = {n: combos[:, i] for i, n in enumerate(names)} if names else {}
+    n = len(combos) if names else 1
+    for k, v in grid.fixed.items():
+        cfg[k] = np.full(n, v)
+    return cfg
+
+
+def evaluate(grid: Grid, engine: Engine | None = None, progress: bool = False
+             ) -> dict[str, np.ndarray]:
+    """Critical stiffness and margins (at k_required) of every configuration, per mode."""
+    eng = engine or Engine(grid.scheme, ts=grid.ts)
+    cfg = configurations(grid)
+    n = len(next(iter(cfg.values()))) if cfg else 1
+    cols: dict[str, np.ndarray] = {k: v.copy() for k, v in cfg.items()}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n * len(grid.modes), desc=grid.name, unit="cfg")
+    for mode in grid.modes:
+        res: dict[str, list[np.ndarray]] = {}
+        for s in range(0, n, CHUNK):
+            sub = {k: v[s:s + CHUNK] for k, v in cfg.items()}
+            r = eng.critical_stiffness(sub, mode, grid.k_min, grid.k_max, grid.scan, grid.tol)
+            m = eng.margins({**sub, "k_L": grid.k_required}, sampled=mode == "sampled",
+                            continuous=mode == "continuous")
+            r["margin"] = m["max_real" if mode == "continuous" else "max_abs_z"]
+            for k, v in r.items():
+                res.setdefault(k, []).append(v)
+            if bar is not None:
+                bar.update(len(sub[next(iter(sub))]) if sub else 1)
+        for k, v in res.items():
+            cols[f"{mode}.{k}"] = np.concatenate(v)
+        cols[f"{mode}.stable"] = cols[f"{mode}.k_crit"] >= grid.k_required
+    if bar is not None:
+        bar.close()
+    return cols
+
+
+def largest_stable(cols: Mapping[str, np.ndarray], grid: Grid, r: Mapping[str, Any],
+                   mode: str) -> float | None:
+    """The largest value v of r['param'] with every configuration at param <= v (and the
+    r['where'] values) stable; None when already the smallest value is not.  With
+    r['kind'] = "smallest_stable": the smallest v with every configuration at param >= v
+    stable."""
+    sel = np.ones(len(cols[f"{mode}.stable"]), dtype=bool)
+    for wk, wv in r.get("where", {}).items():
+        sel &= np.isclose(cols[wk], wv)
+    kind = r.get("kind", "largest_stable")
+    values = np.sort(grid.axes[r["param"]])
+    if kind == "smallest_stable":
+        values = values[::-1]
+    best = None
+    for v in values:
+        if kind == "smallest_stable":
+            s = sel & (cols[r["param"]] >= v - 1e-12)
+        else:
+            s = sel & (cols[r["param"]] <= v + 1e-12)
+        if not np.all(cols[f"{mode}.stable"][s]):
+            break
+        best = float(v)
+    return best
+
+
+def summarise(cols: Mapping[str, np.ndarray], grid: Grid) -> dict[str, Any]:
+    out: dict[str, Any] = {"configurations": len(cols[f"{grid.modes[0]}.k_crit"]),
+                           "k_required": grid.k_required}
+    for mode in grid.modes:
+        k = cols[f"{mode}.k_crit"]
+        out[f"{mode}.fraction_stable_to_k_required"] = float(np.mean(cols[f"{mode}.stable"]))
+        out[f"{mode}.k_crit_min"] = float(k.min())
+        out[f"{mode}.k_crit_median"] = float(np.median(k))
+        out[f"{mode}.fraction_stable_whole_range"] = float(np.mean(cols[f"{mode}.stable_all"]))
+        out[f"{mode}.nonmonotonic_configurations"] = int(np.sum(cols[f"{mode}.changes"] > 1))
+    if set(MODES) <= set(grid.modes):
+        d = cols["continuous.k_crit"] - cols["sampled.k_crit"]
+        out["k_crit_continuous_minus_sampled_max"] = float(d.max())
+        out["k_crit_continuous_minus_sampled_median"] = float(np.median(d))
+        out["verdict_disagreement_fraction"] = float(
+            np.mean(cols["continuous.stable"] != cols["sampled.stable"]))
+    ranges = []
+    for r in grid.ranges:
+        entry = {"name": r["name"], "param": r["param"], "where": r.get("where", {}),
+                 "kind": r.get("kind", "largest_stable"),
+                 "thesis": r.get("thesis"), "thesis_text": r.get("thesis_text", ""),
+                 "grid_values": grid.axes[r["param"]].tolist()}
+        sel = np.ones(len(cols[f"{grid.modes[0]}.k_crit"]), dtype=bool)
+        for wk, wv in r.get("where", {}).items():
+            sel &= np.isclose(cols[wk], wv)
+        by_value = []
+        for v in grid.axes[r["param"]]:
+            s = sel & np.isclose(cols[r["param"]], v)
+            row: dict[str, Any] = {"value": float(v)}
+            for mode in grid.modes:
+                row[f"{mode}.fraction_stable"] = float(np.mean(cols[f"{mode}.stable"][s]))
+                row[f"{mode}.k_crit_worst"] = float(cols[f"{mode}.k_crit"][s].min())
+            by_value.append(row)
+        for mode in grid.modes:
+            entry[mode] = largest_stable(cols, grid, r, mode)
+        entry["by_value"] = by_value
+        ranges.append(entry)
+    out["ranges"] = ranges
+    return out
+
+
+def _plot(cols: Mapping[str, np.ndarray], grid: Grid, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = grid.plot.get("x") or next(iter(grid.axes))
+    lines = grid.plot.get("lines")
+    xs = np.sort(grid.axes[x])
+    ls_vals = np.sort(grid.axes[lines]) if lines else np.array([np.nan])
+    written = []
+
+    def worst(mode: str) -> np.ndarray:
+        """min over all other axes of k_crit, shape (len(lines), len(x))."""
+        w = np.full((len(ls_vals), len(xs)), np.nan)
+        for i, lv in enumerate(ls_vals):
+            for j, xv in enumerate(xs):
+                s = np.isclose(cols[x], xv)
+                if lines:
+                    s &= np.isclose(cols[lines], lv)
+                w[i, j] = cols[f"{mode}.k_crit"][s].min()
+        return w
+
+    fig, axs = plt.subplots(1, len(grid.modes), figsize=(5.5 * len(grid.modes), 4.2),
+                            squeeze=False)
+    worsts = {m: worst(m) for m in grid.modes}
+    for ax, mode in zip(axs[0], grid.modes):
+        for i, lv in enumerate(ls_vals):
+            ax.plot(xs, worsts[mode][i], marker="o", ms=3,
+                    label=f"{lines} = {lv:g}" if lines else None)
+        ax.axhline(grid.k_required, color="k", ls=":", lw=1, label=f"k_L = {grid.k_required:g}")
+        ax.set_ylim(0, grid.k_max * 1.05)
+        ax.set_xlabel(x)
+        ax.set_ylabel("critical k_L [N m/rad] (worst case over the other axes)")
+        ax.set_title(f"{mode}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{grid.name}: {grid.source}", fontsize=9)
+    fig.tight_layout()
+    p = out / "stability_map.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    written.append(p)
+
+    if set(MODES) <= set(grid.modes):
+        fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+        d = worsts["continuous"] - worsts["sampled"]
+        im = axs[0].imshow(d, aspect="auto", origin="lower", cmap="viridis",
+                           extent=(xs[0], xs[-1], 0, len(ls_vals)))
+        axs[0].set_yticks(np.arange(len(ls_vals)) + 0.5,
+                          [f"{v:g}" for v in ls_vals] if lines else [""])
+        axs[0].set_xlabel(x)
+        axs[0].set_ylabel(lines or "")
+        axs[0].set_title("worst-case k_crit: continuous - sampled [N m/rad]")
+        fig.colorbar(im, ax=axs[0])
+        axs[1].scatter(cols["continuous.k_crit"], cols["sampled.k_crit"], s=3, alpha=0.4)
+        axs[1].plot([grid.k_min, grid.k_max], [grid.k_min, grid.k_max], "k:", lw=1)
+        axs[1].set_xlabel("critical k_L, continuous")
+        axs[1].set_ylabel("critical k_L, sampled")
+        axs[1].set_title("every configuration")
+        fig.tight_layout()
+        p = out / "continuous_vs_sampled.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    return written
+
+
+def nonlinear_confirmation_status() -> dict[str, Any]:
+    """Whether the time-domain confirmation can run: it needs the plant and arm FMUs and an
+    exoskeleton controller FMU (firmware/controllers/<Controller>/manifest.toml, built into
+    build/fmus/fmi2)."""
+    from orchestrator.paths import FMU_DIR
+
+    manifests = sorted((REPO_ROOT / "firmware" / "controllers").glob("*/manifest.toml"))
+    built = [m.parent.name for m in manifests
+             if (FMU_DIR / "fmi2" / f"{m.parent.name}.fmu").is_file()]
+    if built:
+        return {"status": "available", "controllers": built}
+    return {"status": "not run",
+            "missing": "no exoskeleton controller FMU: firmware/controllers/ has no manifest"
+                       if not manifests else
+                       f"controller FMU(s) {[m.parent.name for m in manifests]} not built "
+                       f"(exo build fmus)",
+            "needs": "plant (ExoskeletonPlant) + arm (HumanArm, arm_model 2) + controller FMU "
+                     "(exo_controller_step in engineering units, parameters M_a, B_a, G_a, "
+                     "advantage, tau_pay_init, payload_gain, vsm_c1..c3)"}
+
+
+def run_grid(name: str, out: Path | None = None, progress: bool = True) -> dict[str, Any]:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from orchestrator.results import tool_versions
+
+    grid = find_grid(name)
+    out = out or BUILD_DIR / "grids" / grid.name
+    out.mkdir(parents=True, exist_ok=True)
+    eng = Engine(grid.scheme, ts=grid.ts)
+    t0 = time.perf_counter()
+    cols = evaluate(grid, eng, progress=progress)
+    wall = time.perf_counter() - t0
+    config = {"grid": grid.name, "file": str(grid.path), "scheme": grid.scheme,
+              "source": grid.source, "axes": {k: v.tolist() for k, v in grid.axes.items()},
+              "fixed": grid.fixed, "k_L_search": {"min": grid.k_min, "max": grid.k_max,
+                                                   "scan": grid.scan, "tol": grid.tol},
+              "controller": eng.c.__dict__, "gainset": eng.gains.name,
+              "plant_fmu": str(eng.plant.path), "tools": tool_versions()}
+    table = pa.table({k: np.asarray(v) for k, v in cols.items()})
+    table = table.replace_schema_metadata({"exo.config": json.dumps(config)})
+    pq.write_table(table, out / "grid.parquet")
+    metrics = summarise(cols, grid)
+    metrics["wall_time_s"] = wall
+    n_cfg = metrics["configurations"]
+    metrics["configurations_per_second"] = n_cfg * len(grid.modes) / wall if wall > 0 else 0.0
+    metrics["nonlinear_confirmation"] = nonlinear_confirmation_status()
+    plots = _plot(cols, grid, out)
+    (out / "metrics.json").write_text(json.dumps({"metrics": metrics, "config": config},
+                                                 indent=2, default=float))
+    return {"out": out, "metrics": metrics, "plots": plots}
