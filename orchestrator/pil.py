@@ -21,6 +21,10 @@ Cycle model (stated; Cortex-M3 TRM r2p1 Table 18-1, SAM3X datasheet 18.4.1.1):
 * every data read from flash (constants, tables, literal pools) adds FWS = 4;
 * no memory contention, no interrupt entry/exit (12 cycles each, added once per step).
 
+Profile: every costed block and flash read is also booked to the ELF function symbol whose
+address range holds it (self cost; a branch to a function's first instruction counts as a call);
+``run`` writes the mean per step as ``pil_profile.txt`` and into ``pil_details.json``.
+
 The same counts at zero wait states (FWS = 0) give a lower bound, reported beside.  The CPU
 share is cycles per step over the 84,000 cycles of a 1 ms period.  Besides the control step,
 the whole control interrupt (``control_timer_irq``: sensor reads, control step, safety layer,
@@ -30,6 +34,7 @@ as plain memory, which gives the step cost "with telemetry on".
 
 from __future__ import annotations
 
+import bisect
 import ctypes
 import json
 import math
@@ -153,6 +158,7 @@ class ArmTarget:
         for base, size in (FLASH, RAM, PERIPH, SYSTEM):
             self.uc.mem_map(base, size)
         self.symbols: dict[str, int] = {}
+        funcs: list[tuple[int, int, str]] = []
         with open(elf, "rb") as f:
             e = ELFFile(f)
             if e["e_machine"] != "EM_ARM":
@@ -170,6 +176,17 @@ class ArmTarget:
             for s in symtab.iter_symbols():
                 if s.name and s.entry["st_info"]["type"] in ("STT_FUNC", "STT_OBJECT", "STT_NOTYPE"):
                     self.symbols.setdefault(s.name, s["st_value"])
+                if s.name and s.entry["st_info"]["type"] == "STT_FUNC" and s["st_size"] > 0:
+                    funcs.append((s["st_value"] & ~1, s["st_size"], s.name))
+        # function ranges for the per-function profile (Thumb symbols carry bit 0 set)
+        funcs.sort()
+        self._func_start = [a for a, _, _ in funcs]
+        self._func_end = [a + n for a, n, _ in funcs]
+        self._func_name = [name for _, _, name in funcs]
+        self._func_start_set = set(self._func_start)
+        self._block_func: dict[tuple[int, int], str] = {}
+        self.profile: dict[str, list[int]] | None = None  # name -> [cycles, instructions, calls]
+        self._cur_func = "?"
         self.uc.mem_write(RETURN, b"\x00\xbf" * 4)  # NOPs where calls return
         self.cs = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
         self._blocks: dict[tuple[int, int], _Block] = {}
@@ -213,19 +230,40 @@ class ArmTarget:
             self._blocks[key] = b
         return b
 
+    def function_at(self, address: int) -> str:
+        """Name of the ELF function symbol whose range holds address ('?' outside all)."""
+        i = bisect.bisect_right(self._func_start, address) - 1
+        if i >= 0 and address < self._func_end[i]:
+            return self._func_name[i]
+        return "?"
+
     def _on_block(self, uc: Any, address: int, size: int, _user: Any) -> None:
         b = self._block(address, size)
         taken = self._prev_end is not None and address != self._prev_end
         fetch = -(-b.nbytes // 16) * (FWS + 1)
+        cycles = max(b.core, fetch) + (REFILL + FWS if taken else 0)
         self.cost.instructions += b.instructions
-        self.cost.cycles += max(b.core, fetch) + (REFILL + FWS if taken else 0)
+        self.cost.cycles += cycles
         self.cost.cycles_zero_wait += b.core + (REFILL if taken else 0)
         self._prev_end = address + size
+        if self.profile is not None:
+            key = (address, size)
+            name = self._block_func.get(key)
+            if name is None:
+                name = self._block_func[key] = self.function_at(address)
+            self._cur_func = name
+            row = self.profile.setdefault(name, [0, 0, 0])
+            row[0] += cycles
+            row[1] += b.instructions
+            if taken and address in self._func_start_set:
+                row[2] += 1  # entered at its first instruction by a branch: a call
 
     def _on_flash_read(self, uc: Any, access: int, address: int, size: int, value: int,
                        _user: Any) -> None:
         self.cost.flash_reads += 1
         self.cost.cycles += FWS
+        if self.profile is not None:
+            self.profile.setdefault(self._cur_func, [0, 0, 0])[0] += FWS
 
     # -- calls --
     def call(self, name: str, *args: int, measure: bool = True) -> tuple[int, Cost]:
@@ -334,6 +372,25 @@ class ModeResult:
     mismatched_steps: int
     step_cost: list[Cost] = field(default_factory=list)
     isr_cost: list[Cost] = field(default_factory=list)
+    # per-function self cost summed over the costed steps / ISR runs: name -> [cycles,
+    # instructions, calls]; divide by len(step_cost) / len(isr_cost) for a mean per step
+    step_profile: dict[str, list[int]] = field(default_factory=dict)
+    isr_profile: dict[str, list[int]] = field(default_factory=dict)
+
+    def profile_table(self, top: int = 25) -> list[dict[str, Any]]:
+        """The mean self cost per step of each function (control step and whole ISR), largest
+        first; the soft-float and libm helpers appear under their own names."""
+        ns, ni = max(1, len(self.step_cost)), max(1, len(self.isr_cost))
+        names = set(self.step_profile) | set(self.isr_profile)
+        rows = []
+        for n in names:
+            c, i, k = self.step_profile.get(n, [0, 0, 0])
+            ic, ii, ik = self.isr_profile.get(n, [0, 0, 0])
+            rows.append({"function": n, "step_cycles": c / ns, "step_instructions": i / ns,
+                         "step_calls": k / ns, "isr_cycles": ic / ni,
+                         "isr_instructions": ii / ni, "isr_calls": ik / ni})
+        rows.sort(key=lambda r: -r["isr_cycles"])
+        return rows[:top]
 
     def summary(self) -> dict[str, float]:
         inst = np.array([c.instructions for c in self.step_cost], dtype=float)
@@ -358,7 +415,8 @@ class ModeResult:
 
 
 def _isr_costs(arm: ArmTarget, trace: Trace, n: int) -> list[Cost]:
-    """Run the whole control interrupt n times with the peripherals as plain memory."""
+    """Run the whole control interrupt n times with the peripherals as plain memory (the
+    per-function profile goes on accumulating into arm.profile when that is set)."""
     adc_isr, adc_cdr7, qdec_cv, us_tcr = 0x400C0030, 0x400C006C, 0x40080010, 0x4009810C
     costs = []
     for k in range(n):
@@ -389,13 +447,16 @@ def run_mode(arm: ArmTarget, host: HostTarget, mode: int, trace: Trace, ts: floa
     mismatched = 0
     costs = []
     last = -1
+    step_profile: dict[str, list[int]] = {}
     for k in range(len(trace)):
         x = HalIn(motor_counts=int(trace.motor_counts[k]), loadcell_raw=int(trace.loadcell_raw[k]),
                   arm_adc=int(trace.arm_adc[k]), loadcell_new=int(trace.loadcell_raw[k] != last))
         last = int(trace.loadcell_raw[k])
         arm.write(in_at, x)
         measure = k % cost_every == 0
+        arm.profile = step_profile if measure else None
         _, cost = arm.call("due_control_step", in_at, out_at, measure=measure)
+        arm.profile = None
         if measure:
             costs.append(cost)
         ya = arm.read(out_at, HalOut)
@@ -408,8 +469,14 @@ def run_mode(arm: ArmTarget, host: HostTarget, mode: int, trace: Trace, ts: floa
                 d = abs(a - h) if math.isfinite(a) and math.isfinite(h) else math.inf
                 diffs[n] = max(diffs[n], d)
         mismatched += bad
-    isr = _isr_costs(arm, trace, min(isr_steps, len(trace)))
-    return ModeResult(MODES[mode], len(trace), max(diffs.values()), diffs, mismatched, costs, isr)
+    isr_profile: dict[str, list[int]] = {}
+    arm.profile = isr_profile
+    try:
+        isr = _isr_costs(arm, trace, min(isr_steps, len(trace)))
+    finally:
+        arm.profile = None
+    return ModeResult(MODES[mode], len(trace), max(diffs.values()), diffs, mismatched, costs, isr,
+                      step_profile, isr_profile)
 
 
 def run(elf: Path, trace: Trace, modes: Sequence[int] = tuple(range(len(MODES))),
@@ -428,7 +495,8 @@ def run(elf: Path, trace: Trace, modes: Sequence[int] = tuple(range(len(MODES)))
     for m in modes:
         r = run_mode(arm, host, m, trace, isr_steps=isr_steps, cost_every=cost_every)
         metrics.update(r.summary())
-        details[r.mode] = {"max_abs_diff_by_output": r.max_abs_diff_by_output}
+        details[r.mode] = {"max_abs_diff_by_output": r.max_abs_diff_by_output,
+                           "profile": r.profile_table()}
     if out is not None:
         config = {"elf": str(elf), "elf_sha256": results.sha256_file(elf), "trace": trace.source,
                   "steps": len(trace), "modes": [MODES[m] for m in modes],
@@ -438,7 +506,21 @@ def run(elf: Path, trace: Trace, modes: Sequence[int] = tuple(range(len(MODES)))
                   "details": details, "tools": results.tool_versions()}
         results.write_metrics(out, metrics, config)
         (out / "pil_details.json").write_text(json.dumps(details, indent=2, sort_keys=True) + "\n")
+        (out / "pil_profile.txt").write_text(format_profile(details))
     return metrics
+
+
+def format_profile(details: dict[str, Any]) -> str:
+    """The per-function tables of run()'s details as text (mean self cycles per step)."""
+    lines = []
+    for mode, d in details.items():
+        lines.append(f"== {mode}: self cycles per step (control step | whole ISR), calls per step")
+        lines.append(f"{'function':32s} {'step cyc':>9s} {'calls':>6s} {'ISR cyc':>9s} {'calls':>6s}")
+        for r in d["profile"]:
+            lines.append(f"{r['function'][:32]:32s} {r['step_cycles']:9.0f} {r['step_calls']:6.1f} "
+                         f"{r['isr_cycles']:9.0f} {r['isr_calls']:6.1f}")
+        lines.append("")
+    return "\n".join(lines)
 
 
 DEFAULT_ELF = FIRMWARE_OUT / "exo_due.elf"

@@ -82,3 +82,27 @@ def test_pil_matches_host_build_and_reports_budget(arm, tmp_path):
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m) == set(doc["metrics"])
     assert "cpu_share_1khz_gslqr_constant" in m and "max_abs_diff_gslqr_constant" in m
+
+
+def test_per_function_profile_adds_up_to_the_step_cost(arm):
+    """The per-function breakdown (ELF symbol ranges) partitions the cycles that the totals
+    count: its sum equals the summed step and ISR costs; the telemetry framing shows up only
+    in the ISR, the EKF only in EKF mode, and calls to the soft-float multiply are counted."""
+    from orchestrator import pil
+
+    host = pil.HostTarget()
+    assert arm.function_at(arm.sym("due_control_step") & ~1) == "due_control_step"
+    assert arm.function_at(pil.SCRATCH) == "?"
+    trace = pil.generated_trace(6, seed=1)
+    for mode in ("gslqr_constant", "ekf"):
+        r = pil.run_mode(arm, host, pil.MODES.index(mode), trace, isr_steps=2, cost_every=3)
+        assert sum(v[0] for v in r.step_profile.values()) == sum(c.cycles for c in r.step_cost)
+        assert sum(v[1] for v in r.step_profile.values()) == sum(c.instructions for c in r.step_cost)
+        assert sum(v[0] for v in r.isr_profile.values()) == sum(c.cycles for c in r.isr_cost)
+        assert "control_timer_irq" in r.isr_profile and "control_timer_irq" not in r.step_profile
+        assert ("ekf_predict" in r.step_profile) == (mode == "ekf")
+        assert r.step_profile["exo_controller_step"][2] == len(r.step_cost)  # one call a step
+        rows = r.profile_table(top=5)
+        assert len(rows) == 5 and rows[0]["isr_cycles"] >= rows[-1]["isr_cycles"]
+        text = pil.format_profile({mode: {"profile": rows}})
+        assert rows[0]["function"][:32] in text
