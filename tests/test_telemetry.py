@@ -77,6 +77,28 @@ def test_crc16_check_value(clib):
     assert clib.protocol_crc16(b"", 0) == 0xFFFF
 
 
+def _crc16_bitwise(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE by its definition: MSB first, one polynomial step per bit."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else crc << 1
+            crc &= 0xFFFF
+    return crc
+
+
+def test_table_driven_crc16_equals_the_bitwise_definition(clib):
+    """The firmware's table CRC: every one of the 256 entries is reached by a single-byte message
+    (crc = 0xFF00 ^ T[0xFF ^ b]), then random messages of every length up to a frame."""
+    for b in range(256):
+        assert clib.protocol_crc16(bytes([b]), 1) == _crc16_bitwise(bytes([b])), b
+    rng = random.Random(7)
+    for n in range(0, 80):
+        msg = bytes(rng.randrange(256) for _ in range(n))
+        assert clib.protocol_crc16(msg, n) == _crc16_bitwise(msg), n
+
+
 @pytest.mark.parametrize("raw,enc", COBS_VECTORS)
 def test_cobs_vectors_python_and_c(clib, raw, enc):
     assert tm.cobs_encode(raw) == enc
