@@ -1,0 +1,94 @@
+"""Benchmark: stability-grid engine vs a per-point python-control loop, and sweep throughput.
+
+    .venv/bin/python bench/bench_stability.py [--configs 2000] [--runs 16]
+
+1. Classification speed: the same random configurations (boxes of thesis Eqs. 5.5/5.6) are
+   classified (a) by orchestrator.stability.Engine (stacked matrices, batched eigenvalues) and
+   (b) point by point with python-control: ``control.ss(A, B, C, D)`` and ``.poles()`` on the
+   engine's closed-loop matrices (continuous) / ``ss(..., dt=ts)`` (sampled).  The verdicts
+   must agree; the ratio of configurations per second is printed (reported numbers, never an
+   assertion).
+2. Sweep throughput: the shipped design-variant sweep examples/sweeps/vsm_variants_plant.toml
+   (plant + arm co-simulations through the master) with 1 and 2 local workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import control
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from orchestrator import stability as st
+from orchestrator.paths import REPO_ROOT
+from orchestrator.sweep import run_sweep
+
+
+def configs(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return {"m_h": 10 ** rng.uniform(-3, -1, n), "b_h": rng.uniform(0.1, 7.5, n),
+            "k_h": rng.uniform(0.1, 75, n), "M_a": 10 ** rng.uniform(-3, -1, n),
+            "B_a": rng.uniform(0.1, 5, n), "G_a": rng.uniform(0, 10, n),
+            "M": rng.choice([0.0, 1.0, 2.0, 3.0, 4.0, 5.0], n), "k_L": rng.uniform(1, 39, n)}
+
+
+def bench_grid(n: int) -> None:
+    eng = st.Engine("exo_payload")
+    cfg = configs(n)
+    eng.margins({k: v[:2] for k, v in cfg.items()})  # FMU linearisations, library loads
+    eng.margins(cfg)
+    t0 = time.perf_counter()
+    m = eng.margins(cfg)
+    t_engine = time.perf_counter() - t0
+    p = st._arrays(cfg)
+    with threadpool_limits(limits=1):
+        Ac = eng.continuous(p)
+        Ad = eng.sampled(p)
+    ts = eng.c.ts
+    t0 = time.perf_counter()
+    agree = 0
+    for i in range(n):
+        nc, nd = Ac.shape[1], Ad.shape[1]
+        pc = control.ss(Ac[i], np.zeros((nc, 1)), np.zeros((1, nc)), 0).poles()
+        pd = control.ss(Ad[i], np.zeros((nd, 1)), np.zeros((1, nd)), 0, dt=ts).poles()
+        agree += ((pc.real.max() < 0) == (m["max_real"][i] < 0)) and \
+                 ((np.abs(pd).max() < 1) == (m["max_abs_z"][i] < 1))
+    t_loop = time.perf_counter() - t0
+    print(f"stability, {n} configurations (continuous 6x6 + sampled {Ad.shape[1]}x{Ad.shape[1]}):")
+    print(f"  engine (batched, incl. matrix build and ZOH): {n / t_engine:10.0f} configurations/s")
+    print(f"  python-control ss + poles per point (matrices given): {n / t_loop:10.0f} configurations/s")
+    print(f"  ratio engine / per-point loop: {t_loop / t_engine:.1f}x; verdicts agree: {agree}/{n}")
+
+
+def bench_sweep() -> None:
+    spec = REPO_ROOT / "examples" / "sweeps" / "vsm_variants_plant.toml"
+    for workers in (1, 2):
+        out = Path(tempfile.mkdtemp(prefix="exo-bench-sweep-"))
+        try:
+            res = run_sweep(spec, out, workers=workers, progress=False)
+            print(f"sweep {spec.name}: {res['runs']} runs, {workers} worker(s): "
+                  f"{res['wall_time_s']:.2f} s, {res['runs_per_second']:.2f} runs/s "
+                  f"(incl. worker start-up)")
+        finally:
+            shutil.rmtree(out, ignore_errors=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--configs", type=int, default=2000)
+    args = ap.parse_args()
+    bench_grid(args.configs)
+    bench_sweep()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
