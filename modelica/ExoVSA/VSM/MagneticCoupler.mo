@@ -41,7 +41,7 @@ equation
   k_vsm = tau_max * ((3 * mag_a * phi_equiv + 2 * mag_b) * phi_equiv + mag_c) * mag_n_poles / (2 * pi) "Eq. 11";
   when phi_equiv * phi_equiv > (1 + h_slip) ^ 2 then
     pole_index = integer(floor(0.5 * (phi_bar + 1)));
-    slip_count = pre(slip_count) + abs(pole_index - pre(pole_index));
+    slip_count = pre(slip_count) + abs(integer(floor(0.5 * (phi_bar + 1))) - pre(pole_index));
   end when;
   annotation(Documentation(info = "<html><p>tau = tau_bar(x) tau_max (Eq. 6) with the cubic
 tau_bar(x) = a x^3 + b x^2 + c x + d (Eq. 7, assumption a = -0.5, c = 1.5, b = d = 0), the
