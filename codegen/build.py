@@ -137,10 +137,17 @@ def include_dirs(gen_dir: Path, layout: Layout = Layout(),
     manifest's directory and those of its sources (a controller's firmware/control)."""
     dirs = [layout.runtime_dir, gen_dir, layout.physics_dir, FMI_HEADERS_DIR]
     if m is not None:
-        for d in (m.path.parent, *(s.parent for s in m.sources)):
+        for d in (m.path.parent, *(s.parent for s in m.sources), *generated_dirs(m, gen_dir)):
             if d not in dirs:
                 dirs.append(d)
     return dirs
+
+
+def generated_dirs(m: Manifest, gen_dir: Path) -> list[Path]:
+    """Generated headers a model compiles besides its glue: the gain-set headers of
+    codegen/gains.py (``<out>/gen/control``) for models built from source lists (the
+    firmware/control library)."""
+    return [gen_dir.parent / "control"] if m.source_lists else []
 
 
 def _headers(dirs: Iterable[Path]) -> list[Path]:
@@ -177,7 +184,7 @@ def input_hash(m: Manifest, version: FmiVersion, gen_dir: Path, layout: Layout, 
     add("cc --version", _compiler_identity(cc).encode())
     add("flags", " ".join((*CFLAGS, *LDLIBS)).encode())
     files = [*runtime_sources(version, layout), *m.sources]
-    dirs = [*include_dirs(gen_dir, layout), m.path.parent, *(s.parent for s in m.sources)]
+    dirs = [*include_dirs(gen_dir, layout, m)]
     files += _headers(dirs)
     files += sorted(CODEGEN_DIR.glob("*.py"))
     for path in files:
@@ -208,7 +215,7 @@ def _source_payload(m: Manifest, sources: list[Path], gen_dir: Path,
     """The files of the FMU's sources/ folder (flat: name -> path), or None when two of
     them share a name (the FMU is then shipped without sources)."""
     dirs = [layout.runtime_dir, gen_dir, layout.physics_dir, m.path.parent,
-            *(s.parent for s in m.sources)]
+            *(s.parent for s in m.sources), *generated_dirs(m, gen_dir)]
     payload: dict[str, Path] = {}
     for path in [*sources, *_headers(dirs)]:
         other = payload.get(path.name)
@@ -367,6 +374,11 @@ def build_fmus(models: list[str] | None = None, out: Path = REPO_ROOT / "build",
         raise BuildError(f"C compiler {cc!r} not found")
     for m in manifests:
         cglue.write_glue(m, out / "gen" / m.name)
+    if any(m.source_lists for m in manifests):
+        # the gain-set headers firmware/control compiles
+        from codegen import gains
+
+        gains.generate(out / "gen" / "control")
     tasks = [(m, v) for m in manifests for v in ("2.0", "3.0")]
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         futures = [pool.submit(_build_one, m, v, out, layout, cc, force) for m, v in tasks]

@@ -55,7 +55,7 @@ KNOWN_UNITS: tuple[str, ...] = (
     # torque, rotational stiffness and damping, motor constants
     "N.m", "N.m/rad", "N.m.s/rad", "N.m.s2/rad", "N.m/A", "N.m/(rad/s)", "N.m.s",
     # electrical
-    "A", "V", "Ohm", "H", "C", "V.s/rad", "A/s", "V/A", "A/rad", "A.s/rad", "V/rad",
+    "A", "V", "Ohm", "H", "C", "V.s/rad", "A/s", "V/A", "A/rad", "A.s/rad", "V/rad", "A/(rad.s)",
     # power, energy, pressure, magnetism, temperature
     "W", "J", "Pa", "T", "Wb", "A/m", "K",
     # per-unit gains used by controllers

@@ -14,6 +14,8 @@ from __future__ import annotations
 import contextlib
 import math
 import shutil
+import xml.etree.ElementTree as ET
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -373,3 +375,153 @@ def test_manifest_rules_of_sampled_models(tmp_path: Path) -> None:
     (base / "lib" / "sources.txt").write_text("extra.c\nmissing.c\n")
     with pytest.raises(ManifestError, match="line 2: 'missing.c' does not exist"):
         load_manifest(base / "manifest.toml")
+
+
+# ---------------------------------------------------------------------------------------
+# part 2: the controller FMUs of firmware/controllers
+
+REPO = Path(__file__).resolve().parent.parent
+CONTROLLERS = sorted(p.parent.name for p in (REPO / "firmware/controllers").glob("*/manifest.toml"))
+FMU_DIR = REPO / "build" / "fmus"
+
+
+def controller_fmu(name: str, version: str) -> str:
+    return str(FMU_DIR / f"fmi{version}" / f"{name}.fmu")
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_controller_fmus_validate(name: str) -> None:
+    for v in ("2", "3"):
+        assert validate_fmu(controller_fmu(name, v)) == [], (name, v)
+
+
+def test_controller_fmus_compile_exactly_the_firmware_source_list() -> None:
+    """The FMU's compiled C files are the adapter, the runtime, the glue and exactly the files
+    of firmware/control/sources.txt (parsed here independently of codegen)."""
+    listed = [ln.strip() for ln in (REPO / "firmware/control/sources.txt").read_text().splitlines()
+              if ln.strip() and not ln.strip().startswith("#")]
+    runtime = {"fmi2.c", "runtime.c", "integrator.c", "model_vars.c", "exo_adapter.c"}
+    for name in CONTROLLERS:
+        with zipfile.ZipFile(controller_fmu(name, "2")) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+        compiled = [f.get("name") for f in root.iter("File")
+                    if f.get("name", "").endswith(".c")]
+        compiled = compiled[:len(compiled) // 2]   # listed under ModelExchange and CoSimulation
+        assert sorted(set(compiled) - runtime) == sorted(listed), name
+        assert len(compiled) == len(set(compiled))
+
+
+def _closed_loop(name: str, version: str, gainset: int, n: int = 1500) -> np.ndarray:
+    plant = Slave(controller_fmu("ExoskeletonPlant", version), version)
+    ctl = Slave(controller_fmu(name, version), version)
+    try:
+        plant.init(0.0, input_mode=2, theta_p=0.3, init_mode=1)
+        ctl.init(0.0, gainset_id=gainset)
+        t, ts, rows = 0.0, 1e-3, []
+        for k in range(n):
+            ctl.set(arm_encoder_raw=plant.get("arm_encoder_raw"),
+                    motor_encoder_raw=plant.get("motor_encoder_raw"),
+                    loadcell_raw=plant.get("loadcell_raw"),
+                    theta_ref_ext=0.3 if k < 300 else 0.4)
+            ctl.step(t, ts)
+            plant.set(duty=ctl.get("duty"), dir=ctl.get("dir"), enable=ctl.get("enable"))
+            plant.step(t, ts)
+            t += ts
+            rows.append((t, plant.get("theta_p"), ctl.get("faults"), ctl.get("i_cmd")))
+        return np.array(rows)
+    finally:
+        ctl.close()
+        plant.close()
+
+
+@pytest.mark.parametrize("gainset", [1, 2])
+def test_closed_loop_with_the_plant_tracks_a_reference_step(gainset: int) -> None:
+    """Smoke level: PositionControl + ExoskeletonPlant (PWM path, raw sensors), 1 ms Python
+    loop, reference step 0.3 -> 0.4 rad at 0.3 s: no fault, settles within 0.02 rad."""
+    rows = _closed_loop("PositionControl", "2", gainset)
+    assert np.all(rows[:, 2] == 0)
+    late = rows[rows[:, 0] > 1.2, 1]
+    assert np.all(np.abs(late - 0.4) < 0.02)
+    assert np.max(rows[:, 1]) < 0.5   # no runaway
+
+
+@pytest.mark.parametrize("version", ["2", "3"])
+def test_controller_rejects_bad_steps_nan_and_out_of_range(version: str) -> None:
+    s = Slave(controller_fmu("GsLqrConstant", version), version)
+    try:
+        with pytest.raises(FMICallException):
+            s.set(M_a=-0.1)                     # below its declared minimum
+        with pytest.raises(FMICallException):
+            s.set(gainset_id=7)                 # no such gain set
+        s.init(0.0, Ts=2e-3)
+        with pytest.raises(FMICallException):
+            s.set(arm_encoder_raw=float("nan"))
+        with pytest.raises(FMICallException):
+            s.step(0.0, 1e-3)                   # half a sample period
+        s.step(0.0, 4e-3)
+        assert s.get("time") == pytest.approx(4e-3)
+    finally:
+        s.close()
+
+
+def test_controller_rejects_invalid_parameter_combination() -> None:
+    """exo_params_validate through model_validate: Euler-free Tustin needs
+    M_a + Ts B_a / 2 + Ts^2 G_a / 4 > 0; all zero is rejected with the library's message."""
+    s = Slave(controller_fmu("GsLqrConstant", "3"), "3")
+    try:
+        s.set(M_a=0.0, B_a=0.0, G_a=0.0)
+        with pytest.raises(FMICallException):
+            s.init(0.0)
+        assert any("admittance" in msg for msg in s.messages)
+    finally:
+        s.fmu.freeInstance()
+        shutil.rmtree(s.dir, ignore_errors=True)
+
+
+def test_admittance_reference_follows_the_discrete_filter() -> None:
+    """Engineering units, constant admittance, arm at rest at theta_p = 0 with a constant
+    interaction torque: theta_ref follows the Tustin discretisation of Eq. 5.1,
+    1 / (M_a s^2 + B_a s + G_a), re-derived here with scipy."""
+    from scipy import signal
+
+    m_a, b_a, g_a, ts, tau = 0.06, 3.0, 1.0, 1e-3, 0.5
+    s = Slave(controller_fmu("GsLqrConstant", "2"), "2")
+    try:
+        s.init(0.0, input_units=1, M_a=m_a, B_a=b_a, G_a=g_a)
+        got = []
+        for k in range(400):
+            s.set(theta_p_in=0.0, theta_m_in=0.0, tau_act_in=tau)
+            s.step(k * ts, ts)
+            got.append((s.get("theta_ref"), s.get("tau_adm")))
+    finally:
+        s.close()
+    got_a = np.array(got)
+    num, den = signal.bilinear([1.0], [m_a, b_a, g_a], fs=1.0 / ts)
+    u = got_a[:, 1]
+    ref = signal.lfilter(num, den, u)
+    np.testing.assert_allclose(got_a[:, 0], ref, atol=2e-5 * max(1.0, np.max(np.abs(ref))))
+    assert np.allclose(u, tau)           # constant admittance: tau_adm = tau_act
+    assert got_a[-1, 0] > 0.05           # it moved (time constant B_a/G_a = 3 s)
+
+
+def test_controller_runs_in_libcosim() -> None:
+    libcosim = pytest.importorskip("libcosimpy.CosimExecution")
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    path = controller_fmu("GsLqrConstant", "2")
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    ex = libcosim.CosimExecution.from_step_size(step_size=int(2e-3 * 1e9))  # 2 Ts
+    idx = ex.add_local_slave(CosimLocalSlave(fmu_path=path, instance_name="c"))
+    ex.integer_initial_value(idx, vr["input_units"], 1)
+    ex.real_initial_value(idx, vr["tau_act_in"], 0.5)
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    for _ in range(50):
+        assert ex.step(1)
+    theta_ref, = obs.last_real_values(idx, [vr["theta_ref"]])
+    res = simulate_fmu(path, fmi_type="CoSimulation", stop_time=0.1, step_size=2e-3,
+                       output_interval=2e-3, start_values={"input_units": 1, "tau_act_in": 0.5})
+    assert theta_ref == pytest.approx(float(res["theta_ref"][50]), rel=1e-6)
+    assert theta_ref > 0.0
