@@ -4,6 +4,7 @@
 #include <math.h>
 
 #include "ctl_common.h"
+#include "fastmath.h"
 
 void admittance_init(admittance_state *s, int32_t method, float theta0, float tau0)
 {
@@ -45,10 +46,10 @@ void admittance_adapt_params(float felt, float J_hat, float tau_pay_hat, float M
 float admittance_modify_interaction(float tau_act, float tau_pay_hand, float k_0, float G_a,
                                     float theta_p)
 {
-    return tau_act + (k_0 * tau_pay_hand + G_a) * sinf(theta_p);
+    return tau_act + (k_0 * tau_pay_hand + G_a) * ctl_sinf(theta_p);
 }
 
 float admittance_estimate_interaction(float tau_vsm, float theta_p, float tau_arm)
 {
-    return tau_arm * sinf(theta_p) - tau_vsm;
+    return tau_arm * ctl_sinf(theta_p) - tau_vsm;
 }

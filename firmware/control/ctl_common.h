@@ -24,10 +24,17 @@ static inline float ctl_clamp_float(float x, float lo, float hi)
     return x;
 }
 
-/* 1 if x is neither NaN nor +-inf.  isfinite is type-generic (no promotion to double). */
+/* 1 if x is neither NaN nor +-inf: the IEEE 754 binary32 exponent field is not all ones.  The
+ * same result as isfinite(x), tested on the bit pattern: with soft float (Cortex-M3) isfinite
+ * compiles to library compares (about 60 cycles), this to a shift and a compare. */
 static inline int ctl_check_finite(float x)
 {
-    return isfinite(x) ? 1 : 0;
+    union {
+        float f;
+        uint32_t u;
+    } b;
+    b.f = x;
+    return ((b.u >> 23) & 0xFFu) != 0xFFu;
 }
 
 /* 1 if all n values are finite. */
@@ -35,7 +42,7 @@ static inline int ctl_check_all_finite(const float *v, int n)
 {
     int i;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(v[i])) {
+        if (!ctl_check_finite(v[i])) {
             return 0;
         }
     }

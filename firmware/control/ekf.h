@@ -9,10 +9,13 @@
  *   J_p omega_p'   = tau_vsm + tau_act - B_link omega_p - tau_pay sin(theta_p)   B_link = B_vsm + B_p
  *   J_tot omega_m' = k_t i - B_motor omega_m - n beta tau_vsm                    B_motor = B_m + beta B_vsm
  * discretised with explicit Euler, x_k = x_{k-1} + Ts f(x_{k-1}, i, tau_act), F = I + Ts df/dx.
- * Measurements: z = [theta_p, theta_m] (the two encoders), H selects states 1 and 3, so the
- * innovation covariance is a symmetric 2x2 solved in closed form (no 6x6 inverse, section 6.4).
- * Covariance update P = (I - K H) P, then symmetrised.  After the update tau_pay and k_vsm are
- * clamped to [0, tau_pay_max] and [k_min, k_max].  Q and R are per-sample variances.
+ * Measurements: z = [theta_p, theta_m] (the two encoders), H selects states 1 and 3; R is
+ * diagonal, so the joint update with the 2x2 innovation covariance equals two scalar updates in
+ * sequence (theta_p, then theta_m; no matrix inverse, section 6.4), P = (I - K H) P each.  After
+ * the update tau_pay and k_vsm are clamped to [0, tau_pay_max] and [k_min, k_max].  Q and R are
+ * per-sample variances.
+ * Cost (soft float, ekf.c): P is stored full and symmetric but only its upper triangle is
+ * computed, and the zeros and ones of F = I + Ts df/dx are skipped; sin/cos from fastmath.h.
  */
 #ifndef EKF_H
 #define EKF_H
@@ -35,7 +38,8 @@ typedef struct {
 
 void ekf_init(ekf_state *s, const float x0[EKF_NX], const float p0_diag[EKF_NX]);
 void ekf_predict(ekf_state *s, const ekf_params *p, float i_motor, float tau_act, float ts);
-/* Returns 1 if the innovation covariance was singular (update skipped), else 0. */
+/* Returns 1 if an innovation variance was not positive and finite: that scalar update and the
+ * ones after it are skipped (for the first measurement: the whole update), else 0. */
 int32_t ekf_update(ekf_state *s, const ekf_params *p, float theta_p_meas, float theta_m_meas);
 /* 1 if x and P are finite and the diagonal of P positive. */
 int32_t ekf_check_health(const ekf_state *s);

@@ -91,6 +91,8 @@ void exo_params_set_defaults(exo_params *p)
     p->tau_act_max = 16.0f;        /* load cell 100 N x 0.16 m */
     p->omega_p_max = 20.0f;        /* assumption */
     p->omega_m_max = 1600.0f;      /* ~15000 rpm (Appendix C comment) */
+
+    p->gain_update_every = 1;      /* every sample; the DUE firmware sets its own (due_config.h) */
 }
 
 int32_t exo_params_set_preset(exo_params *p, int32_t preset)
@@ -153,6 +155,7 @@ const char *exo_params_describe(int32_t code)
     case EXO_PARAM_OUTPUT: return "output stage needs I_max > 0, duty_offset in [0, 1), pwm_full_scale >= 1, duty_offset*pwm_full_scale < duty_clamp <= pwm_full_scale";
     case EXO_PARAM_LIMITS: return "safety limits must be ordered and positive";
     case EXO_PARAM_NONFINITE: return "a parameter is NaN or infinite";
+    case EXO_PARAM_SCHEDULE_RATE: return "gain_update_every must be in 1..1000 samples";
     default: return "unknown parameter error";
     }
 }
@@ -239,12 +242,16 @@ int32_t exo_params_validate(const exo_params *p)
         || !(p->omega_p_max > 0.0f) || !(p->omega_m_max > 0.0f)) {
         return EXO_PARAM_LIMITS;
     }
+    if (p->gain_update_every < 1 || p->gain_update_every > 1000) {
+        return EXO_PARAM_SCHEDULE_RATE;
+    }
     return EXO_PARAM_OK;
 }
 
 void exo_controller_init(exo_state *s, const exo_params *p)
 {
     float x0[EKF_NX] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    int32_t i;
     s->initialised = 1;
     s->started = 0;
     s->faults = (exo_params_validate(p) == EXO_PARAM_OK) ? 0u : SAFETY_FAULT_PARAMS;
@@ -259,6 +266,12 @@ void exo_controller_init(exo_state *s, const exo_params *p)
     x0[5] = p->ekf_k0;
     ekf_init(&s->ekf, x0, p->ekf_p0);
     s->i_prev = 0.0f;
+    for (i = 0; i < 4; ++i) {
+        s->K_held[i] = 0.0f;
+    }
+    s->F_held = 0.0f;
+    s->gain_phase = 0;
+    s->gains_valid = 0;
 }
 
 static void exo_fill_safe(const exo_params *p, exo_outputs *out)
@@ -441,17 +454,34 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
             faults |= SAFETY_FAULT_PARAMS;
         } else {
             const float k_out = (set->output_kind == GAINSCHED_OUTPUT_MOTOR_TORQUE) ? 1.0f : p->k_t;
-            if (gainsched_eval_gains(set, tau_pay_hat, k_sched, K)) {
+            /* the gains and the feed-forward use the same (clamped) scheduling point */
+            const float xs = ctl_clamp_float(tau_pay_hat, set->x_min, set->x_max);
+            const float ys = ctl_clamp_float(k_sched, set->y_min, set->y_max);
+            const int32_t every = p->gain_update_every;
+            const int32_t all = !s->gains_valid;
+            if (s->gain_phase >= every) {
+                s->gain_phase = 0; /* gain_update_every was lowered between samples */
+            }
+            if (xs != tau_pay_hat || ys != k_sched) {
                 status |= SAFETY_STATUS_SCHEDULE_CLAMPED;
             }
-            {
-                /* the feed-forward uses the same (clamped) scheduling point as the gains */
-                const float xs = ctl_clamp_float(tau_pay_hat, set->x_min, set->x_max);
-                const float ys = ctl_clamp_float(k_sched, set->y_min, set->y_max);
-                F = (set->feedforward == GAINSCHED_FF_APPENDIX_C)
-                        ? gainsched_compute_feedforward(K, xs, ys, p->n_gear, beta, k_out)
-                        : 0.0f;
+            for (i = 0; i < GAINSCHED_N_GAINS; ++i) {
+                if (all || i % every == s->gain_phase) {
+                    s->K_held[i] = gainsched_eval_poly(&set->gain[i], xs, ys);
+                }
             }
+            if (all || (GAINSCHED_N_GAINS - 1) % every == s->gain_phase) {
+                s->F_held = (set->feedforward == GAINSCHED_FF_APPENDIX_C)
+                                ? gainsched_compute_feedforward(s->K_held, xs, ys, p->n_gear, beta,
+                                                                k_out)
+                                : 0.0f;
+            }
+            s->gains_valid = 1;
+            s->gain_phase = (s->gain_phase + 1 < every) ? s->gain_phase + 1 : 0;
+            for (i = 0; i < GAINSCHED_N_GAINS; ++i) {
+                K[i] = s->K_held[i];
+            }
+            F = s->F_held;
             u = gainsched_compute_control(K, x, F, theta_ref);
             if (set->output_kind == GAINSCHED_OUTPUT_MOTOR_TORQUE) {
                 u = u / p->k_t;

@@ -104,6 +104,12 @@ typedef struct {
     float theta_d_max;                     /* plausible |deflection| [rad] */
     float tau_act_max;                     /* plausible |interaction torque| [N m] */
     float omega_p_max, omega_m_max;        /* plausible speeds [rad/s] */
+    /* ---- evaluation rate of the gain schedule (added; appended to keep the layout) ---- */
+    int32_t gain_update_every;             /* N >= 1: GS-LQR gain i (K1..K4) is re-evaluated at the
+                                              samples k with k mod N == i mod N, and F with K4;
+                                              between, the last values are held.  1 (default):
+                                              every sample.  N >= 4: one polynomial per sample,
+                                              the full schedule refreshed every N samples. */
 } exo_params;
 
 typedef struct {
@@ -152,6 +158,11 @@ typedef struct {
     lqri_state lqri;
     ekf_state ekf;
     float i_prev;             /* current applied during the last period (EKF input) */
+    /* held gain schedule (gain_update_every; appended to keep the layout) */
+    float K_held[4];
+    float F_held;
+    int32_t gain_phase;       /* k mod gain_update_every */
+    int32_t gains_valid;      /* 0 until the whole schedule has been evaluated once */
 } exo_state;
 
 /* Parameter validation codes (0 = OK). */
@@ -159,7 +170,8 @@ enum {
     EXO_PARAM_OK = 0,
     EXO_PARAM_TS, EXO_PARAM_MODE, EXO_PARAM_GAINSET, EXO_PARAM_CALIBRATION, EXO_PARAM_FILTER,
     EXO_PARAM_MODEL, EXO_PARAM_PAYLOAD, EXO_PARAM_ADMITTANCE, EXO_PARAM_ADVANTAGE, EXO_PARAM_LQRI,
-    EXO_PARAM_EKF, EXO_PARAM_OUTPUT, EXO_PARAM_LIMITS, EXO_PARAM_NONFINITE
+    EXO_PARAM_EKF, EXO_PARAM_OUTPUT, EXO_PARAM_LIMITS, EXO_PARAM_NONFINITE,
+    EXO_PARAM_SCHEDULE_RATE
 };
 
 void exo_params_set_defaults(exo_params *p);

@@ -3,10 +3,12 @@
 
 #include <math.h>
 
+#include "fastmath.h"
+
 float payload_estimate_static(float tau_vsm, float theta_p, float sin_min, float previous,
                               int32_t *guarded)
 {
-    const float s = sinf(theta_p);
+    const float s = ctl_sinf(theta_p);
     if (fabsf(s) < sin_min) {
         if (guarded) {
             *guarded = 1;
@@ -26,7 +28,7 @@ void payload_init_incremental(payload_incremental *e, float tau_pay0)
 
 float payload_update_incremental(payload_incremental *e, float tau_vsm, float theta_p, float gain)
 {
-    const float err = fabsf(tau_vsm) - fabsf(e->tau_pay * sinf(theta_p));
+    const float err = fabsf(tau_vsm) - fabsf(e->tau_pay * ctl_sinf(theta_p));
     e->tau_pay = e->tau_pay + gain * err;
     return e->tau_pay;
 }

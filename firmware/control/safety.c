@@ -3,6 +3,8 @@
 
 #include <math.h>
 
+#include "ctl_common.h"
+
 uint32_t safety_check_range(float x, float lo, float hi, uint32_t flag)
 {
     return (x >= lo && x <= hi) ? 0u : flag;
@@ -17,7 +19,7 @@ uint32_t safety_check_finite(const float *v, int32_t n, uint32_t flag)
 {
     int32_t i;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(v[i])) {
+        if (!ctl_check_finite(v[i])) {
             return flag;
         }
     }
