@@ -94,7 +94,7 @@ def test_table_driven_crc16_equals_the_bitwise_definition(clib):
     for b in range(256):
         assert clib.protocol_crc16(bytes([b]), 1) == _crc16_bitwise(bytes([b])), b
     rng = random.Random(7)
-    for n in range(0, 80):
+    for n in range(80):
         msg = bytes(rng.randrange(256) for _ in range(n))
         assert clib.protocol_crc16(msg, n) == _crc16_bitwise(msg), n
 

@@ -30,6 +30,16 @@
 /* Default telemetry decimation (every step at 1 kHz fits in 90 % of the link). */
 #define DUE_DECIMATION_DEFAULT 1u
 
+/* GS-LQR gain schedule: exo_params.gain_update_every (firmware/control/exo_controller.h).  The
+ * four gain polynomials are evaluated one per sample in rotation, so each gain (and F, with K4)
+ * is at most 4 samples old at 1 kHz; any N >= 4 has the same worst-case step cost (one
+ * polynomial), so the smallest is used.  The scheduling variables (payload estimate, VSM
+ * stiffness) move on the time scale of the arm motion (about 1 Hz), not of one sample.
+ * 1 evaluates all four every sample, as the controller FMUs' default. */
+#ifndef DUE_GAIN_UPDATE_EVERY
+#define DUE_GAIN_UPDATE_EVERY 4
+#endif
+
 /* Watchdog: slow clock 32.768 kHz / 128 = 256 Hz; WDV 64 = 250 ms. */
 #define DUE_WDT_WDV 64u
 

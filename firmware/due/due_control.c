@@ -13,6 +13,7 @@
 
 #include <string.h>
 
+#include "due_config.h"
 #include "exo_controller.h"
 
 const uint32_t due_hal_in_size = sizeof(struct due_hal_in);
@@ -46,6 +47,7 @@ int due_control_init(struct due_params *p, float ts)
     }
     q.ts = ts;
     q.input_units = EXO_INPUT_RAW;
+    q.gain_update_every = DUE_GAIN_UPDATE_EVERY;
     if (exo_params_validate(&q) != EXO_PARAM_OK) {
         return 0;
     }
