@@ -143,6 +143,9 @@ struct Master {
     double *event_times;          /* sorted time events (breakpoints of ZOH signals) */
     size_t n_event_times, event_cursor;
     int left_limit;               /* ZOH lookups take the left limit (inside a segment) */
+    int me_continuous;            /* the ME FMUs are in continuous-time mode: Integer and
+                                     Boolean (discrete) inputs may not be set, they change
+                                     only in the event iterations */
     /* run state */
     size_t nx, nz;
     double *zbuf;
@@ -436,6 +439,8 @@ static double port_value(Master *m, const Port *p, double t)
 static int write_port(Master *m, int port, double t)
 {
     const Port *p = &m->ports[port];
+    if (m->me_continuous && p->ref.type != TYPE_REAL &&
+        m->fmus[p->ref.fmu].kind == KIND_ME) return 0;
     return write_value(m, &p->ref, port_value(m, p, t), t);
 }
 
@@ -624,6 +629,7 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
         CHECK(f, f->api.set_time(f->c, t), t);
         if (enter) CHECK(f, f->api.enter_event_mode(f->c), t);
     }
+    m->me_continuous = 0;
     for (iter = 0; iter < 100; ++iter) {
         int again = 0;
         if (run_schedule(m, t)) return -1;
@@ -649,6 +655,7 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
         CHECK(f, f->api.enter_continuous_time_mode(f->c), t);
         if (f->nx) CHECK(f, f->api.get_states(f->c, x + f->x_off, f->nx), t);
     }
+    m->me_continuous = 1;
     return run_schedule(m, t);
 }
 
@@ -748,6 +755,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     m->n_time_events = m->n_cs_steps = m->n_reinit = 0;
     m->event_cursor = 0;
     m->left_limit = 0;
+    m->me_continuous = 0;
     if (!(t_stop > t0) || !(dt_out > 0.0)) {
         set_error(m, "need t_stop > t0 and dt_out > 0 (got t0 = %g, t_stop = %g, dt_out = %g)",
                   t0, t_stop, dt_out);
