@@ -23,11 +23,90 @@ def _demo(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     print(f"exo demo: running the section 3.2.3 experiments into {out}")
-    metrics = experiments.run_all(out, fmi_version=args.fmi_version)
+    rc = 0
+    try:
+        metrics = experiments.run_all(out, fmi_version=args.fmi_version)
+    except (ValueError, RuntimeError, IndexError, TypeError) as exc:
+        if args.no_scenarios:
+            raise
+        print(f"exo demo: the section 3.2.3 experiments failed: {exc}", file=sys.stderr)
+        metrics, rc = {}, 1
     for key in sorted(metrics):
         print(f"  {key:50s} {metrics[key]: .6g}")
     print(f"exo demo: results (Parquet, CSV, metrics.json) and plots (PNG) are in {out.resolve()}")
     print(f"exo demo: figure {(out / 'section_3_2_3.png').resolve()}")
+    if args.no_scenarios:
+        return rc
+    from orchestrator.report import write_report
+    from orchestrator.scenario import run_many, scenario_files
+
+    print("exo demo: running the scenario suite (orchestrator/scenarios)")
+    docs = run_many(list(scenario_files()), out / "scenarios")
+    for name, doc in docs.items():
+        status = "ERROR" if "error" in doc else ", ".join(
+            f"{r['key']} {'-' if r['ours'] is None else format(r['ours'], '.4g')}"
+            + ("" if r["pass"] is None else (" pass" if r["pass"] else " FAIL"))
+            for r in doc["comparison"]["rows"])
+        print(f"  {name:36s} {status}")
+    report = write_report(out / "scenarios", out,
+                          extra=[("Model verification, thesis section 3.2.3 (Fig. 3.8)",
+                                  out / "section_3_2_3.png")])
+    print(f"exo demo: scenario results in {(out / 'scenarios').resolve()}")
+    print(f"exo demo: report {report.resolve()}")
+    return rc
+
+
+def _scenario_list(args: argparse.Namespace) -> int:
+    from orchestrator.scenario import load_scenario, scenario_files
+
+    for name in scenario_files():
+        sc = load_scenario(name)
+        print(f"{name:36s} {'fast' if sc.fast else 'long':4s} {sc.stop:6g} s x{len(sc.runs)}  "
+              f"{sc.source}")
+    return 0
+
+
+def _scenario_run(args: argparse.Namespace) -> int:
+    from orchestrator.scenario import run_many, scenario_files
+
+    if args.all == bool(args.names):
+        raise ValueError("exo scenario run: give scenario names or --all (not both)")
+    names = list(scenario_files()) if args.all else args.names
+    root = Path(args.out) if args.out else BUILD_DIR / "scenarios"
+    if len(names) == 1 and args.out:      # one scenario: --out is its own directory
+        docs = run_many(names, root.parent, args.set)
+        import shutil
+
+        if root.name != names[0]:
+            src = root.parent / names[0]
+            if root.exists():
+                shutil.rmtree(root)
+            shutil.move(str(src), str(root))
+    else:
+        docs = run_many(names, root, args.set)
+    failed = 0
+    for name, doc in docs.items():
+        if "error" in doc:
+            failed += 1
+            print(f"{name}: ERROR {doc['error'].splitlines()[0]}")
+            continue
+        parts = []
+        for r in doc["comparison"]["rows"]:
+            verdict = "" if r["pass"] is None else (" pass" if r["pass"] else " FAIL")
+            seed = "" if r["seed"] is None else f" (seed {r['seed']:g})"
+            ours = "nan" if r["ours"] is None else f"{r['ours']:.4g}"
+            parts.append(f"{r['key']}={ours}{seed}{verdict}")
+        print(f"{name}: " + "; ".join(parts))
+    print(f"exo scenario: results in {root.resolve()}")
+    return 1 if failed else 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from orchestrator.report import write_report
+
+    results = Path(args.results)
+    path = write_report(results, Path(args.out) if args.out else None)
+    print(f"exo report: {path.resolve()}")
     return 0
 
 
@@ -138,9 +217,29 @@ def make_parser() -> argparse.ArgumentParser:
                      help="override FMU.PARAMETER=VALUE or system.KEY=VALUE (repeatable)")
     sim.set_defaults(func=_simulate)
 
+    scen = sub.add_parser("scenario", help="the seeds' experiments (orchestrator/scenarios)")
+    scen_sub = scen.add_subparsers(dest="what", required=True)
+    scen_list = scen_sub.add_parser("list", help="list the scenarios")
+    scen_list.set_defaults(func=_scenario_list)
+    scen_run = scen_sub.add_parser("run", help="run scenarios: Parquet/CSV, metrics.json, PNG")
+    scen_run.add_argument("names", nargs="*", help="scenario names (exo scenario list)")
+    scen_run.add_argument("--all", action="store_true", help="run every scenario")
+    scen_run.add_argument("--out", default=None, help="output directory (default "
+                          "build/scenarios/<name>; with several scenarios, their parent)")
+    scen_run.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                          help="override FMU.PARAMETER=VALUE or system.KEY=VALUE (repeatable)")
+    scen_run.set_defaults(func=_scenario_run)
+    rep = sub.add_parser("report", help="HTML report of the scenario results")
+    rep.add_argument("--results", default=str(BUILD_DIR / "scenarios"),
+                     help="directory of the scenario results")
+    rep.add_argument("--out", default=None, help="output directory (default: --results)")
+    rep.set_defaults(func=_report)
+
     demo = sub.add_parser("demo", help="run the default demo")
     demo.add_argument("--out", default=str(BUILD_DIR / "demo"), help="output directory")
     demo.add_argument("--fmi-version", choices=("2", "3"), default="2")
+    demo.add_argument("--no-scenarios", action="store_true",
+                      help="only the section 3.2.3 experiments (no scenario suite, no report)")
     demo.set_defaults(func=_demo)
 
     tel = sub.add_parser("telemetry", help="DUE telemetry (firmware/due/due_protocol.h)")

@@ -1,0 +1,145 @@
+"""Scenarios (orchestrator/scenario.py): loader errors, metrics against independent references,
+and the regression of the fast scenarios (tolerances justified per test)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.metrics import chirp_bandwidth
+from orchestrator.scenario import (
+    ScenarioError,
+    build_scenario,
+    evaluate,
+    load_scenario,
+    run_scenario,
+    scenario_files,
+)
+
+SC_DIR = Path(__file__).resolve().parent.parent / "orchestrator" / "scenarios"
+
+
+def _raw(name: str) -> dict:
+    import tomllib
+
+    return tomllib.loads((SC_DIR / f"{name}.toml").read_text())
+
+
+def test_every_scenario_file_loads_and_names_are_unique() -> None:
+    files = scenario_files()
+    assert "thesis.gslqr_robustness_m0" in files
+    for name in files:
+        sc = load_scenario(name)
+        assert sc.name == name and sc.metrics and sc.plots
+
+
+def test_unknown_scenario_suggests_close_names() -> None:
+    with pytest.raises(ScenarioError, match="did you mean .*thesis.gslqr_chirp_m0"):
+        load_scenario("thesis.gslqr_chirp_mo")
+
+
+def test_loader_reports_every_problem() -> None:
+    raw = _raw("thesis.sensorless_torque")
+    raw["metrics"] = [
+        {"key": "a", "kind": "median", "expr": "error"},
+        {"key": "b", "expr": "ctl.tau_vsn - 1"},
+        {"key": "c", "expr": "__import__('os')"},
+        {"key": "d", "kind": "chirp_bandwidth", "expr": "plant.theta_p", "signal": "arm.tau_h"},
+        {"key": "e", "expr": "error", "requirement": {"value": 1.0, "relation": "~"}},
+    ]
+    raw["fmus"]["ctl"]["parameters"]["no_such_parameter"] = 1.0
+    with pytest.raises(ScenarioError) as exc:
+        build_scenario(raw)
+    text = str(exc.value)
+    assert "unknown kind 'median'" in text
+    assert "'ctl.tau_vsn'" in text and "did you mean ctl.tau_vsm" in text
+    assert "Call is not allowed" in text or "not allowed" in text
+    assert "needs 'signal' naming an input driven by a chirp" in text
+    assert "requirement needs" in text
+    assert "no variable 'no_such_parameter'" in text
+
+
+def test_expressions_follow_arithmetic() -> None:
+    ns = {"time": np.array([0.0, 1.0, 2.0]), "a.x": np.array([1.0, -2.0, 3.0]),
+          "b": np.array([2.0, 2.0, 2.0])}
+    np.testing.assert_allclose(evaluate("abs(a.x) * b - 1", ns), [1.0, 3.0, 5.0])
+    np.testing.assert_allclose(evaluate("(a.x > 0) * 1", ns), [1.0, 0.0, 1.0])
+    with pytest.raises(KeyError, match="unknown variable 'c'"):
+        evaluate("c + 1", ns)
+
+
+@pytest.mark.parametrize("wc", [2.0, 5.0])
+def test_chirp_bandwidth_of_a_first_order_lag(wc: float) -> None:
+    """A first-order lag 1/(1 + s/wc) driven by the chirp: its -3 dB frequency is wc (the
+    steady-state amplitude |G| = 1/sqrt(1 + (w/wc)^2) reaches 0.708 at w = wc; the slow
+    sweep keeps the response quasi-steady). Simulated with scipy, independent of the master."""
+    from scipy import signal
+
+    f0, f1, dur, amp, bias = 0.01, 2.0, 200.0, 1.0, 1.0
+    t = np.arange(0.0, dur, 1e-3)
+    phase = 2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t**2)
+    ref = bias + amp * np.sin(phase)
+    _, y, _ = signal.lsim(([1.0], [1.0 / wc, 1.0]), ref - bias, t)
+    res = chirp_bandwidth(t, y + bias, ref, bias, amp, f0, f1, dur)
+    assert res["below_3db"] == 1.0
+    # one reference cycle of frequency resolution around wc
+    df = 2 * np.pi * (f1 - f0) / dur * (2 * np.pi / wc)
+    assert abs(res["bandwidth_rad_s"] - wc) <= 2 * df + 0.02 * wc
+
+
+# ---- regression of the fast scenarios ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
+    root = tmp_path_factory.mktemp("scenarios")
+    names = ["thesis.gslqr_robustness_m0", "thesis.human_payload_modified",
+             "thesis.sensorless_torque"]
+    return {n: run_scenario(n, root / n) for n in names}
+
+
+def test_gslqr_robustness_m0_tracks_like_the_thesis(runs: dict[str, dict]) -> None:
+    """Table 4.2 disturbance on the link: the thesis' MAE_0 = 0.090 rad. Our model and gains
+    differ (see the scenario note); the physically meaningful bound is the same order: no fault,
+    MAE below twice the thesis' value, and above the 1-count quantisation of the arm encoder."""
+    m = runs["thesis.gslqr_robustness_m0"]["metrics"]
+    assert m["faults"] == 0
+    assert 0.0015 < m["mae_rad"] < 2 * 0.090
+
+
+def test_human_payload_advantage_is_the_desired_one_on_average(runs: dict[str, dict]) -> None:
+    """Section 5.2.2: the average advantage is around the desired k_0 = 0.3 (ideal payload
+    estimate). Mean Eq. 7.2 error within 0.1 (a third of k_0), position MAE within Table 2.1."""
+    m = runs["thesis.human_payload_modified"]["metrics"]
+    assert m["faults"] == 0
+    assert abs(m["advantage_error_mean"]) < 0.1
+    assert m["mae_rad"] < 0.05
+
+
+def test_sensorless_torque_balances_the_link(runs: dict[str, dict], tmp_path: Path) -> None:
+    """Motor held: -tau_vsm and tau_act differ by the link's own torques only. Re-derived bound
+    from Eq. 4.16 with Table 3.4: |J_p a + B omega + T_cp sign + m_p l_p g sin| <= the recorded
+    value of that sum; we check the mean error is below section 7.4's 0.05 N m and below the
+    link's static torque bound T_cp + m_p l_p g = 0.033 + 0.147 N m."""
+    doc = runs["thesis.sensorless_torque"]
+    m = doc["metrics"]
+    assert m["tau_error_nm"] < 0.05
+    assert m["tau_error_nm"] < 0.033 + 0.07493 * 0.2 * 9.82
+    row = next(r for r in doc["comparison"]["rows"] if r["key"] == "tau_error_nm")
+    assert row["seed"] == 0.04 and row["pass"] is True
+    out = Path(doc["out"])
+    assert (out / "main.parquet").is_file() and (out / "fig_7_9.png").is_file()
+    saved = json.loads((out / "metrics.json").read_text())
+    assert all(v is None or math.isfinite(v) for v in saved["metrics"].values())
+    assert saved["config"]["runs"]["main"]["fmus"]["ctl"]["sha256"]
+
+
+def test_set_overrides_reach_the_run(tmp_path: Path) -> None:
+    doc = run_scenario("thesis.sensorless_torque", tmp_path,
+                       overrides=["system.stop=3.0", "plant.theta_p=0.6"], plots=False)
+    cfg = doc["config"]["runs"]["main"]
+    assert cfg["stop"] == 3.0 and cfg["fmus"]["plant"]["parameters"]["theta_p"] == 0.6
