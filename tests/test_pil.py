@@ -76,7 +76,10 @@ def test_pil_matches_host_build_and_reports_budget(arm, tmp_path):
         if name != "ekf":
             assert r.max_abs_diff <= 1e-6, (name, r.max_abs_diff_by_output)
         assert 0 < s[f"cpu_share_1khz_{name}"] < 5
-        assert s[f"cycles_isr_max_{name}"] > s[f"cycles_step_max_{name}"]
+        # the ISR contains a control step; compared with the mean step, because the largest
+        # step is the first after init (all four gain polynomials; the firmware evaluates one
+        # per sample afterwards, DUE_GAIN_UPDATE_EVERY) and the ISR runs are in steady state
+        assert s[f"cycles_isr_max_{name}"] > s[f"cycles_step_mean_{name}"]
     m = pil.run(fb.FIRMWARE_OUT / "exo_due.elf", pil.generated_trace(30), modes=[0],
                 out=tmp_path, isr_steps=1, cost_every=15)
     doc = json.loads((tmp_path / "metrics.json").read_text())
