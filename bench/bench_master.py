@@ -7,7 +7,13 @@ examples/systems/plant_arm.toml) is run
 2. by a plain Python loop over FMPy's FMI 2.0 Co-Simulation calls at 1 ms steps (the FMUs'
    embedded integrators), the "Python master" the issue compares against.
 
-Prints wall times, real-time factors and their ratio. A reported number, not an assertion.
+Then the scenario thesis.admittance_constant (plant ME + arm ME + GsLqrConstant CS at 1 ms,
+orchestrator/scenarios): its real-time factor in the native master (issue target >= 200x), and the
+same three FMUs all as Co-Simulation FMUs (1 ms communication step, voluntary torque held at its
+bias 2 N m because libcosim has no signal sources) run by this master and by libcosim
+(libcosimpy) in the same process, as a ratio.
+
+Prints wall times, real-time factors and their ratios. Reported numbers, not assertions.
 Run: .venv/bin/python bench/bench_master.py [--stop 10]
 """
 
@@ -64,6 +70,64 @@ def main() -> None:
     print(f"  Python loop over FMPy (CS): {wall_py * 1e3:8.2f} ms  "
           f"{args.stop / wall_py:8.0f}x real time")
     print(f"  ratio Python loop / native master: {wall_py / res.wall_time:.1f}")
+    admittance(args.stop)
+
+
+def admittance(stop: float) -> None:
+    import copy
+
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    from orchestrator.scenario import load_scenario
+    from orchestrator.system import apply_overrides, build_system
+
+    sc = load_scenario("thesis.admittance_constant")
+    raw = apply_overrides(sc.system_raw, [f"system.stop={stop}"])
+    me = build_system(raw)
+    simulate(me)
+    r_me = min((simulate(me) for _ in range(3)), key=lambda r: r.wall_time)
+    print(f"thesis.admittance_constant, {stop:g} s (plant + arm ME joint CVODE, controller CS 1 ms)")
+    print(f"  native master: {r_me.wall_time * 1e3:8.2f} ms  {r_me.real_time_factor:8.0f}x real "
+          "time (issue target >= 200x)")
+    # all-CS variant: the same FMUs, every one stepped at 1 ms
+    cs_raw = copy.deepcopy(raw)
+    for f in cs_raw["fmus"].values():
+        f["kind"], f["period"] = "CS", 1e-3
+    cs_raw["signals"] = [{"to": "arm.tau_h", "type": "constant", "value": 2.0}]
+    cs = build_system(cs_raw)
+    simulate(cs)
+    r_cs = min((simulate(cs) for _ in range(3)), key=lambda r: r.wall_time)
+    n = round(stop / 1e-3)
+    log_output_level(CosimLogLevel.ERROR)     # its default trace logging would dominate
+    ex = CosimExecution.from_step_size(step_size=int(1e-3 * 1e9))
+    idx = {}
+    for name, inst in cs.fmus.items():
+        idx[name] = ex.add_local_slave(CosimLocalSlave(fmu_path=str(inst.path), instance_name=name))
+        for pname, value in inst.parameters.items():
+            v = inst.variables[pname]
+            if v.type == "Real":
+                ex.real_initial_value(idx[name], v.vr, float(value))
+            elif v.type == "Integer":
+                ex.integer_initial_value(idx[name], v.vr, int(value))
+            else:
+                ex.boolean_initial_value(idx[name], v.vr, bool(value))
+    tau_h = cs.fmus["arm"].variables["tau_h"].vr
+    ex.real_initial_value(idx["arm"], tau_h, 2.0)
+    for src, dst in cs.connections:
+        v = cs.fmus[src.fmu].variables[src.var]
+        w = cs.fmus[dst.fmu].variables[dst.var]
+        connect = {"Real": ex.connect_real_variables, "Integer": ex.connect_integer_variables,
+                   "Boolean": ex.connect_boolean_variables}[v.type]
+        connect(idx[src.fmu], v.vr, idx[dst.fmu], w.vr)
+    t0 = time.perf_counter()
+    ok = ex.step(n)
+    wall_lc = time.perf_counter() - t0
+    print(f"same FMUs all Co-Simulation, 1 ms steps ({'ok' if ok else 'libcosim step FAILED'})")
+    print(f"  native master: {r_cs.wall_time * 1e3:8.2f} ms  {r_cs.real_time_factor:8.0f}x real time")
+    print(f"  libcosim:      {wall_lc * 1e3:8.2f} ms  {stop / wall_lc:8.0f}x real time")
+    print(f"  ratio libcosim / native master: {wall_lc / r_cs.wall_time:.2f}")
 
 
 if __name__ == "__main__":
