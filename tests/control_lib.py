@@ -1,5 +1,6 @@
-"""Build helper for the control-library tests: firmware/control compiled for the host as a shared
-library (the flags of DESIGN.md contract 3 plus -fPIC -shared) and loaded through ctypes.
+"""Test-side wrapper of the control library: firmware/control compiled for the host by
+orchestrator.firmware_build.build_control_library (the flags of DESIGN.md contract 3 plus -fPIC
+-shared) with a layout shim, and loaded through ctypes.
 
 The ctypes mirrors of the C structs below are checked field by field against offsetof/sizeof of
 the real structs (a generated shim compiled with the library), so a layout drift fails loudly.
@@ -8,20 +9,16 @@ the real structs (a generated shim compiled with the library), so a layout drift
 from __future__ import annotations
 
 import ctypes as C
-import hashlib
 import os
-import shutil
-import subprocess
 from functools import cache
 from pathlib import Path
 
-from codegen import gains
+from orchestrator import firmware_build as fb
 
 REPO = Path(__file__).resolve().parent.parent
 CONTROL = REPO / "firmware" / "control"
 OUT = REPO / "build" / "test-control"
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-ffp-contract=off",
-          "-O2"]
+CFLAGS = fb.HOST_CFLAGS
 
 f32 = C.c_float
 i32 = C.c_int32
@@ -29,8 +26,7 @@ u32 = C.c_uint32
 
 
 def sources() -> list[Path]:
-    lines = (CONTROL / "sources.txt").read_text().splitlines()
-    return [CONTROL / ln.strip() for ln in lines if ln.strip()]
+    return fb.control_sources()
 
 
 class ExoParams(C.Structure):
@@ -220,33 +216,21 @@ def _shim_source() -> str:
 
 
 def compiler() -> str:
-    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or "cc"
+    return fb.compiler()
 
 
 @cache
 def build() -> Path:
-    """Generates the gain-set headers and compiles the library; returns the .so path."""
-    gen = gains.generate(OUT / "gen")
+    """Generates the gain-set headers and compiles the library with the layout shim (one host
+    build helper: orchestrator.firmware_build.build_control_library); returns the .so path."""
     OUT.mkdir(parents=True, exist_ok=True)
     shim = OUT / "layout_shim.c"
     text = _shim_source()
     if not shim.exists() or shim.read_text() != text:
-        shim.write_text(text)
-    srcs = [*sources(), shim]
-    h = hashlib.sha256(" ".join(CFLAGS).encode())
-    for p in [*srcs, *sorted(CONTROL.glob("*.h")), *sorted(gen.glob("*.h"))]:
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    lib = OUT / f"libexoctl_{h.hexdigest()[:16]}.so"
-    if not lib.exists():
-        tmp = lib.with_suffix(f".{os.getpid()}.tmp")
-        cmd = [compiler(), *CFLAGS, "-fPIC", "-shared", f"-I{CONTROL}", f"-I{gen}",
-               *map(str, srcs), "-o", str(tmp), "-lm"]
-        res = subprocess.run(cmd, check=False, capture_output=True, text=True)
-        if res.returncode != 0:
-            raise RuntimeError(f"control library build failed:\n{' '.join(cmd)}\n{res.stderr}")
-        tmp.replace(lib)
-    return lib
+        tmp = shim.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text)
+        tmp.replace(shim)
+    return fb.build_control_library([shim], out_dir=OUT)
 
 
 def _sig(lib: C.CDLL, name: str, restype, *argtypes) -> None:
