@@ -24,7 +24,7 @@ from three parts, each taken from the code the simulations and the board run:
   the admittance filter of Eq. 5.1 with the adaptive (Eqs. 5.7-5.9 as admittance.h
   implements them) or modified-interaction (Eqs. 5.11/5.12) input.  Its constants (sample
   period, filters, gear ratio, efficiency, k_t, adaptive limits) are read from the C
-  defaults through the host build of the control library (tests/control_lib.py).
+  defaults through the host build of the control library (orchestrator.firmware_build).
 
 Two verdicts per configuration:
 
@@ -47,10 +47,8 @@ matrices are exactly the update the C code performs.
 from __future__ import annotations
 
 import ctypes
-import importlib
-import sys
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -59,7 +57,7 @@ import numpy as np
 import scipy.linalg
 from threadpoolctl import threadpool_limits
 
-from orchestrator.paths import REPO_ROOT, fmu_path
+from orchestrator.paths import fmu_path
 
 SCHEMES = ("exo_payload", "adaptive", "human_payload")
 G = 9.82  # Table 3.4
@@ -198,25 +196,17 @@ class ControllerConstants:
     gainset_id: int
 
 
-def _control_lib() -> Any:
-    if str(REPO_ROOT) not in sys.path:
-        sys.path.insert(0, str(REPO_ROOT))
-    return importlib.import_module("tests.control_lib")
-
-
 @cache
 def controller_defaults() -> ControllerConstants:
-    """The constants of ``exo_params_set_defaults`` (firmware/control/exo_controller.c),
-    read from the host build of the control library."""
-    cl = _control_lib()
-    p = cl.exo_params()
-    return ControllerConstants(
-        ts=float(p.ts), arm_ewma_alpha=float(p.arm_ewma_alpha),
-        arm_avg_window=int(p.arm_avg_window), motor_avg_window=int(p.motor_avg_window),
-        n_gear=float(p.n_gear), eta_g=float(p.eta_g), k_t=float(p.k_t), J_p=float(p.J_p),
-        M_a_min=float(p.M_a_min), M_a_max=float(p.M_a_max), G_a_min=float(p.G_a_min),
-        G_a_max=float(p.G_a_max), admittance_method=int(p.admittance_method),
-        gainset_id=int(p.gainset_id))
+    """The constants of ``exo_params_set_defaults`` (firmware/control/exo_controller.c), read
+    from the host build of the control library (orchestrator.firmware_build)."""
+    from orchestrator.firmware_build import struct_defaults
+
+    names = [f.name for f in fields(ControllerConstants)]
+    v = struct_defaults("exo_controller.h", "exo_params", "exo_params_set_defaults",
+                        {n: f"p.{n}" for n in names})
+    ints = {"arm_avg_window", "motor_avg_window", "admittance_method", "gainset_id"}
+    return ControllerConstants(**{n: int(v[n]) if n in ints else v[n] for n in names})
 
 
 @cache

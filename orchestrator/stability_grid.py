@@ -47,6 +47,15 @@ import numpy as np
 
 from orchestrator.paths import BUILD_DIR, REPO_ROOT
 from orchestrator.stability import PARAMS, SCHEMES, Engine, StabilityError
+from orchestrator.stability_confirm import SCHEMES as CONFIRM_SCHEMES
+from orchestrator.stability_confirm import confirm
+from orchestrator.stability_thesis import (
+    PHYSICAL,
+    PRINTED,
+    ThesisEngine,
+    low_level_margin,
+    variants,
+)
 
 GRIDS_DIR = REPO_ROOT / "orchestrator" / "grids"
 MODES = ("continuous", "sampled")
@@ -70,6 +79,7 @@ class Grid:
     fixed: dict[str, float] = field(default_factory=dict)
     ranges: list[dict[str, Any]] = field(default_factory=list)
     plot: dict[str, str] = field(default_factory=dict)
+    nonlinear: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
 
     @property
@@ -135,7 +145,13 @@ def load_grid(path: Path) -> Grid:
                 k_max=float(k.get("max", 39.0)), scan=int(k.get("scan", 16)),
                 tol=float(k.get("tol", 0.01)), k_required=float(g.get("k_required", 20.0)),
                 modes=modes, ts=float(g["ts"]) if "ts" in g else None, fixed=fixed,
-                ranges=list(raw.get("ranges", [])), plot=dict(raw.get("plot", {})), path=path)
+                ranges=list(raw.get("ranges", [])), plot=dict(raw.get("plot", {})),
+                nonlinear=dict(raw.get("nonlinear", {})), path=path)
+    unknown_nl = set(grid.nonlinear) - {"samples", "seed"}
+    if unknown_nl:
+        raise StabilityError(f"{where}: [nonlinear] knows samples and seed, not {sorted(unknown_nl)}")
+    if grid.nonlinear and int(grid.nonlinear.get("samples", 24)) < 1:
+        raise StabilityError(f"{where}: [nonlinear] samples must be >= 1")
     for r in grid.ranges:
         if r.get("kind", "largest_stable") not in ("largest_stable", "smallest_stable"):
             raise StabilityError(f"{where}: range {r.get('name')!r}: kind must be "
@@ -183,18 +199,20 @@ def configurations(grid: Grid) -> dict[str, np.ndarray]:
     return cfg
 
 
-def evaluate(grid: Grid, engine: Engine | None = None, progress: bool = False
-             ) -> dict[str, np.ndarray]:
-    """Critical stiffness and margins (at k_required) of every configuration, per mode."""
+def evaluate(grid: Grid, engine: Engine | None = None, progress: bool = False,
+             modes: tuple[str, ...] | None = None, prefix: str = "") -> dict[str, np.ndarray]:
+    """Critical stiffness and margins (at k_required) of every configuration, per mode; the
+    columns are ``<prefix><mode>.<quantity>`` beside the axis columns."""
     eng = engine or Engine(grid.scheme, ts=grid.ts)
+    modes = modes or grid.modes
     cfg = configurations(grid)
     n = len(next(iter(cfg.values()))) if cfg else 1
     cols: dict[str, np.ndarray] = {k: v.copy() for k, v in cfg.items()}
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=n * len(grid.modes), desc=grid.name, unit="cfg")
-    for mode in grid.modes:
+        bar = tqdm(total=n * len(modes), desc=f"{prefix}{grid.name}", unit="cfg")
+    for mode in modes:
         res: dict[str, list[np.ndarray]] = {}
         for s in range(0, n, CHUNK):
             sub = {k: v[s:s + CHUNK] for k, v in cfg.items()}
@@ -207,8 +225,8 @@ def evaluate(grid: Grid, engine: Engine | None = None, progress: bool = False
             if bar is not None:
                 bar.update(len(sub[next(iter(sub))]) if sub else 1)
         for k, v in res.items():
-            cols[f"{mode}.{k}"] = np.concatenate(v)
-        cols[f"{mode}.stable"] = cols[f"{mode}.k_crit"] >= grid.k_required
+            cols[f"{prefix}{mode}.{k}"] = np.concatenate(v)
+        cols[f"{prefix}{mode}.stable"] = cols[f"{prefix}{mode}.k_crit"] >= grid.k_required
     if bar is not None:
         bar.close()
     return cols
@@ -239,7 +257,11 @@ def largest_stable(cols: Mapping[str, np.ndarray], grid: Grid, r: Mapping[str, A
     return best
 
 
-def summarise(cols: Mapping[str, np.ndarray], grid: Grid) -> dict[str, Any]:
+def summarise(cols: Mapping[str, np.ndarray], grid: Grid,
+              thesis_modes: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Summary of ``cols``; ``thesis_modes`` maps a thesis-equation variant name to its column
+    prefix+mode (e.g. ``thesis_eq.printed.continuous``), reported beside ours in every range."""
+    thesis_modes = dict(thesis_modes or {})
     out: dict[str, Any] = {"configurations": len(cols[f"{grid.modes[0]}.k_crit"]),
                            "k_required": grid.k_required}
     for mode in grid.modes:
@@ -268,15 +290,24 @@ def summarise(cols: Mapping[str, np.ndarray], grid: Grid) -> dict[str, Any]:
         for v in grid.axes[r["param"]]:
             s = sel & np.isclose(cols[r["param"]], v)
             row: dict[str, Any] = {"value": float(v)}
-            for mode in grid.modes:
+            for mode in [*grid.modes, *thesis_modes.values()]:
                 row[f"{mode}.fraction_stable"] = float(np.mean(cols[f"{mode}.stable"][s]))
                 row[f"{mode}.k_crit_worst"] = float(cols[f"{mode}.k_crit"][s].min())
             by_value.append(row)
         for mode in grid.modes:
             entry[mode] = largest_stable(cols, grid, r, mode)
+        # the same range from the thesis' own matrices (orchestrator/stability_thesis.py)
+        entry["thesis_equations"] = {name: largest_stable(cols, grid, r, mode)
+                                     for name, mode in thesis_modes.items()}
         entry["by_value"] = by_value
         ranges.append(entry)
     out["ranges"] = ranges
+    if thesis_modes:
+        out["thesis_equations"] = {
+            name: {"fraction_stable_to_k_required": float(np.mean(cols[f"{mode}.stable"])),
+                   "k_crit_min": float(cols[f"{mode}.k_crit"].min()),
+                   "k_crit_median": float(np.median(cols[f"{mode}.k_crit"]))}
+            for name, mode in thesis_modes.items()}
     return out
 
 
@@ -369,12 +400,38 @@ def nonlinear_confirmation_status() -> dict[str, Any]:
                      "advantage, tau_pay_init, payload_gain, vsm_c1..c3)"}
 
 
-def run_grid(name: str, out: Path | None = None, progress: bool = True) -> dict[str, Any]:
+def thesis_reproduction(grid: Grid) -> dict[str, Any]:
+    """Why the thesis' ranges do not come out: the low-level loop alone (plant + Appendix B
+    GS-LQR, no human, no admittance) at the grid's payloads and k_L = k_required, for the
+    printed and the physical reading of Eq. 5.3/5.14 (orchestrator/stability_thesis.py)."""
+    Ms = np.sort(grid.axes["M"]) if "M" in grid.axes else np.array([grid.fixed.get("M", 0.0)])
+    ks = np.array([2.0, 5.0, 10.0, 15.0, grid.k_required, grid.k_max])
+    out: dict[str, Any] = {"k_L": ks.tolist(), "M": Ms.tolist(), "low_level_alone_max_real": {}}
+    for v in (PRINTED, PHYSICAL):
+        m = low_level_margin(grid.scheme, Ms[:, None], ks[None, :], v)
+        out["low_level_alone_max_real"][v.name] = m.tolist()
+    out["note"] = (
+        "low_level_alone_max_real[variant][i][j]: max real part [1/s] of the plant + GS-LQR "
+        "loop without human and admittance at M[i], k_L[j]. Where it is >= 0 at "
+        "k_L = k_required, no admittance setting makes the coupled loop stable up to "
+        "k_required for the weakest arm of the box (m_h, b_h, k_h at their minima hardly "
+        "change the loop), so the thesis' 'stable for k_vsm < 20' cannot hold there, with "
+        "either reading of the thesis' matrices. thesis_equations in each range: the same "
+        "range computed from the thesis' Eq. 5.3/5.14 as printed and in single-term "
+        "readings (stability_thesis.variants()); 'physical' equals our continuous model.")
+    return out
+
+
+def run_grid(name: str, out: Path | None = None, progress: bool = True,
+             thesis_variants: list[Any] | None = None, nonlinear: bool = True,
+             workers: int | None = None) -> dict[str, Any]:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from orchestrator.results import tool_versions
 
+    if thesis_variants is None:
+        thesis_variants = variants()
     grid = find_grid(name)
     out = out or BUILD_DIR / "grids" / grid.name
     out.mkdir(parents=True, exist_ok=True)
@@ -382,6 +439,12 @@ def run_grid(name: str, out: Path | None = None, progress: bool = True) -> dict[
     t0 = time.perf_counter()
     cols = evaluate(grid, eng, progress=progress)
     wall = time.perf_counter() - t0
+    thesis_modes = {}
+    for v in thesis_variants:
+        prefix = f"thesis_eq.{v.name}."
+        cols.update(evaluate(grid, ThesisEngine(grid.scheme, v), progress=progress,
+                             modes=("continuous",), prefix=prefix))
+        thesis_modes[v.name] = f"{prefix}continuous"
     config = {"grid": grid.name, "file": str(grid.path), "scheme": grid.scheme,
               "source": grid.source, "axes": {k: v.tolist() for k, v in grid.axes.items()},
               "fixed": grid.fixed, "k_L_search": {"min": grid.k_min, "max": grid.k_max,
@@ -391,11 +454,27 @@ def run_grid(name: str, out: Path | None = None, progress: bool = True) -> dict[
     table = pa.table({k: np.asarray(v) for k, v in cols.items()})
     table = table.replace_schema_metadata({"exo.config": json.dumps(config)})
     pq.write_table(table, out / "grid.parquet")
-    metrics = summarise(cols, grid)
+    metrics = summarise(cols, grid, thesis_modes)
+    metrics["thesis_reproduction"] = thesis_reproduction(grid)
     metrics["wall_time_s"] = wall
     n_cfg = metrics["configurations"]
     metrics["configurations_per_second"] = n_cfg * len(grid.modes) / wall if wall > 0 else 0.0
-    metrics["nonlinear_confirmation"] = nonlinear_confirmation_status()
+    status = nonlinear_confirmation_status()
+    if grid.nonlinear and nonlinear and status["status"] == "available" \
+            and grid.scheme in CONFIRM_SCHEMES:
+        metrics["nonlinear_confirmation"] = confirm(
+            grid.scheme, configurations(grid), out / "nonlinear",
+            samples=int(grid.nonlinear.get("samples", 24)),
+            seed=int(grid.nonlinear.get("seed", 1)), workers=workers, progress=progress,
+            ts=grid.ts)
+    else:
+        status["status"] = "not run"
+        status["reason"] = ("no [nonlinear] table in the grid file" if not grid.nonlinear else
+                            "disabled" if not nonlinear else
+                            f"scheme {grid.scheme} not supported (only {CONFIRM_SCHEMES})"
+                            if grid.scheme not in CONFIRM_SCHEMES else
+                            status.get("missing", ""))
+        metrics["nonlinear_confirmation"] = status
     plots = _plot(cols, grid, out)
     (out / "metrics.json").write_text(json.dumps({"metrics": metrics, "config": config},
                                                  indent=2, default=float))
