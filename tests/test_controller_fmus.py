@@ -400,7 +400,8 @@ def test_controller_fmus_compile_exactly_the_firmware_source_list() -> None:
     of firmware/control/sources.txt (parsed here independently of codegen)."""
     listed = [ln.strip() for ln in (REPO / "firmware/control/sources.txt").read_text().splitlines()
               if ln.strip() and not ln.strip().startswith("#")]
-    runtime = {"fmi2.c", "runtime.c", "integrator.c", "model_vars.c", "exo_adapter.c"}
+    runtime = {"fmi2.c", "runtime.c", "integrator.c", "model_vars.c", "exo_adapter.c",
+               "vsamc_adapter.c"}
     for name in CONTROLLERS:
         with zipfile.ZipFile(controller_fmu(name, "2")) as zf:
             root = ET.fromstring(zf.read("modelDescription.xml"))
