@@ -38,7 +38,13 @@ CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall",
 _TYPE_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
 _MODE_CODE = {"zoh": 0, "linear": 1}
 STAT_NAMES = ("rows", "rhs_evaluations", "steps", "state_events", "step_events", "time_events",
-              "cs_steps", "solver_restarts", "root_evaluations", "final_time")
+              "cs_steps", "solver_restarts", "root_evaluations", "final_time",
+              "jacobian_evaluations", "jacobian_reuses", "event_iterations", "parameter_changes")
+OPTIONS = {"state_slots": 1, "cache": 2, "merge_events": 4, "jacobian_cache": 8,
+           "initial_step": 16}
+"""Speed options of the native loop (orchestrator/native/master.c, OPT_*); all on by
+default, ``simulate(..., options=0)`` runs the plain path (kept to measure against)."""
+ALL_OPTIONS = sum(OPTIONS.values())
 
 
 class MasterError(RuntimeError):
@@ -100,7 +106,9 @@ def _lib() -> ctypes.CDLL:
             "exo_master_add_fmu": (I, [P, C, C, C, C, C, I, S, S, D]),
             "exo_master_set_start": (I, [P, I, I, U, D]),
             "exo_master_add_table": (I, [P, DP, DP, S, I]),
-            "exo_master_add_slot": (I, [P, I, I, U]),
+            "exo_master_add_slot": (I, [P, I, I, U, I]),
+            "exo_master_add_param_event": (I, [P, D, I, I, U, D]),
+            "exo_master_set_options": (None, [P, I]),
             "exo_master_add_port": (I, [P, I, I, U, I, I, I]),
             "exo_master_set_schedule": (I, [P, IP, S]),
             "exo_master_add_record": (I, [P, I, I, U]),
@@ -146,15 +154,18 @@ def _ptr(a: np.ndarray) -> Any:
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
-def simulate(system: System, record: list[Ref] | None = None) -> Result:
+def simulate(system: System, record: list[Ref] | None = None,
+             options: int = ALL_OPTIONS) -> Result:
     """Run ``system`` from its start to its stop time; record ``record`` (default: the
-    system's ``[record]`` list) every ``output_interval``."""
+    system's ``[record]`` list) every ``output_interval``. ``options``: the native loop's
+    speed options (:data:`OPTIONS`, bits; 0 = the plain path)."""
     lib = _lib()
     refs = list(record if record is not None else system.record)
     names = list(system.fmus)
     index = {n: k for k, n in enumerate(names)}
     tmp = Path(tempfile.mkdtemp(prefix="exo-master-"))
     m = lib.exo_master_new()
+    lib.exo_master_set_options(m, int(options))
     keep: list[Any] = []
     try:
         def check(rc: int, what: str) -> int:
@@ -185,7 +196,14 @@ def simulate(system: System, record: list[Ref] | None = None) -> Result:
         slot: dict[Ref, int] = {}
         for src, _ in system.connections:
             if src not in slot:
-                slot[src] = check(lib.exo_master_add_slot(m, *var(src)), f"slot {src}")
+                states = system.fmus[src.fmu].states
+                # an output that is a state: the loop reads it from the state vector
+                st = states.index(src.var) if src.var in states else -1
+                if st < 0:   # an alias of a state (same value reference)
+                    vrs = [system.fmus[src.fmu].variables[n].vr for n in states]
+                    vr = system.fmus[src.fmu].variables[src.var].vr
+                    st = vrs.index(vr) if vr in vrs else -1
+                slot[src] = check(lib.exo_master_add_slot(m, *var(src), st), f"slot {src}")
 
         def table(tb: Any) -> int:
             t = np.ascontiguousarray(tb.t, dtype=float)
@@ -215,6 +233,10 @@ def simulate(system: System, record: list[Ref] | None = None) -> Result:
         ev = np.ascontiguousarray(ev[(ev > system.start) & (ev < system.stop)], dtype=float)
         keep.append(ev)
         check(lib.exo_master_set_event_times(m, _ptr(ev), len(ev)), "event times")
+
+        for when, ref, value in system.events:
+            check(lib.exo_master_add_param_event(m, when, *var(ref), float(value)),
+                  f"event {ref} at t = {when}")
 
         for ref in refs:
             check(lib.exo_master_add_record(m, *var(ref)), f"record {ref}")
@@ -262,6 +284,7 @@ def run_config(system: System, result: Result | None = None) -> dict[str, Any]:
                     for r, _, s in system.signals],
         "noise": [{"to": str(r), "variance": n.variance, "cutoff_hz": n.cutoff, "seed": n.seed,
                    "oversample": n.oversample} for r, _, n in system.noise],
+        "events": [{"time": t, "set": str(r), "value": v} for t, r, v in system.events],
         "tools": {**tool_versions(), "sundials": _sundials_version()},
     }
     if result is not None:

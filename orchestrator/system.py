@@ -40,6 +40,17 @@ A system file::
     [record]
     variables = ["plant.theta_p", "arm.tau_act"]
 
+    [[events]]                    # scheduled parameter change (a time event)
+    time = 20.0
+    set = "plant.M_payload"       # FMU.PARAMETER: a tunable parameter
+    value = 2.0
+
+A scheduled parameter change is applied at exactly ``time`` (start < time < stop): for a
+Model Exchange FMU the integration stops there, the FMU enters event mode, the parameter is
+set (fmi2SetReal/Integer/Boolean) and the event iteration runs before the solver restarts;
+for a Co-Simulation FMU it is set before the FMU's first step at or after ``time``. Only
+parameters with ``variability = "tunable"`` can change after initialisation (FMI 2.0).
+
 :func:`load_system` reports every problem it finds at once (:class:`SystemDescriptionError`): unknown
 FMU or variable (with the closest names), causality, type and variability mismatches,
 inputs driven twice, unconnected inputs without a start value, algebraic loops (the
@@ -76,7 +87,8 @@ class SystemDescriptionError(ValueError):
 _SYSTEM_KEYS = {"name", "description", "start", "stop", "output_interval", "signal_step",
                 "seed", "rtol", "atol", "max_step"}
 _FMU_KEYS = {"model", "path", "fmi_version", "kind", "period", "parameters"}
-_TOP_KEYS = {"system", "fmus", "connections", "signals", "noise", "record"}
+_TOP_KEYS = {"system", "fmus", "connections", "signals", "noise", "record", "events"}
+_EVENT_KEYS = {"time", "set", "value"}
 _TYPE_NAMES = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer",
                "Boolean": "Boolean"}
 
@@ -108,6 +120,8 @@ class FmuInstance:
     """Output name -> the inputs it depends on directly (None: not declared, all inputs)."""
     default_step: float | None = None
     variable_step: bool = True
+    states: list[str] = field(default_factory=list)
+    """ME: the continuous states in the order of fmi2GetContinuousStates."""
 
     def inputs(self) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == "input"]
@@ -141,6 +155,8 @@ class System:
     noise: list[tuple[Ref, Table, NoiseSpec]]
     record: list[Ref]
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
+    events: list[tuple[float, Ref, Any]] = field(default_factory=list)
+    """Scheduled parameter changes (time, FMU.parameter, value), sorted by time."""
     schedule: list[tuple[str, Ref]] = field(default_factory=list)
     """Continuous-phase order: ("get", output) and ("set", input) of the ME FMUs."""
 
@@ -271,6 +287,8 @@ def _read_fmu(name: str, spec: Mapping[str, Any], base: Path, problems: list[str
         default_step=None if de is None or de.stepSize is None else float(de.stepSize),
         variable_step=bool(getattr(md.coSimulation, "canHandleVariableCommunicationStepSize",
                                    True)) if md.coSimulation else True,
+        states=[d.variable.derivative.name for d in md.derivatives
+                if d.variable.derivative is not None] if kind == "ME" else [],
     )
 
 
@@ -527,12 +545,58 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
         if r is not None:
             record.append(r[0])
 
+    events: list[tuple[float, Ref, Any]] = []
+    ev_specs = raw.get("events", [])
+    if not isinstance(ev_specs, list):
+        problems.append("events: must be an array of tables ([[events]])")
+        ev_specs = []
+    for k, e in enumerate(ev_specs):
+        where = f"events[{k}]"
+        if not isinstance(e, dict):
+            problems.append(f"{where}: must be a table with time, set, value")
+            continue
+        for key in sorted(set(e) - _EVENT_KEYS):
+            problems.append(f"{where}: unknown key {key!r} (allowed: time, set, value)")
+        missing = sorted(_EVENT_KEYS - set(e))
+        if missing:
+            problems.append(f"{where}: missing {', '.join(missing)} (a parameter change "
+                            "needs time = T, set = \"FMU.PARAMETER\", value = V)")
+            continue
+        when = e["time"]
+        if isinstance(when, bool) or not isinstance(when, (int, float)) or \
+                not math.isfinite(when):
+            problems.append(f"{where}: 'time' must be a finite number, got {when!r}")
+            continue
+        if not start < when < stop:
+            problems.append(f"{where}: time {when} is outside the run (start {start} < time "
+                            f"< stop {stop}; at the start set the parameter's value "
+                            "instead)")
+            continue
+        r = _ref(e["set"], fmus, where, problems)
+        if r is None:
+            continue
+        ref, v = r
+        if v.causality != "parameter":
+            problems.append(f"{where}: causality mismatch: {ref} is a {v.causality}; "
+                            "scheduled changes set parameters (drive inputs with [[signals]])")
+            continue
+        if v.variability != "tunable":
+            problems.append(f"{where}: {ref} is not tunable (variability {v.variability!r}): "
+                            "FMI 2.0 allows changing only tunable parameters after "
+                            "initialisation")
+            continue
+        if (err := _check_value(v, e["value"])) is not None:
+            problems.append(f"{where}: type mismatch: {err}")
+            continue
+        events.append((float(when), ref, e["value"]))
+    events.sort(key=lambda ev: ev[0])
+
     system = System(
         name=str(sysd.get("name", source.stem if source else "system")),
         description=str(sysd.get("description", "")), source=source, start=start, stop=stop,
         output_interval=dt_out, signal_step=dt_sig, seed=int(seed), rtol=rtol, atol=atol,
         max_step=max_step, fmus=fmus, connections=connections, signals=signals, noise=noise,
-        record=record, raw=dict(raw),
+        record=record, raw=dict(raw), events=events,
     )
     if not problems:
         try:

@@ -18,7 +18,30 @@
  *    next step;
  *  - signals and noise are tables (time, value) interpolated by zero-order hold or linearly;
  *  - the requested variables are written at the output instants t0 + j dt_out into a
- *    row-major array the caller owns (values at an event instant are the ones after it).
+ *    row-major array the caller owns (values at an event instant are the ones after it);
+ *  - scheduled parameter changes (time, FMU, value reference, value) are time events: for a
+ *    Model Exchange FMU the tunable parameter is set with fmi2SetReal/Integer/Boolean in event
+ *    mode at exactly that time, for a Co-Simulation FMU before its first step at or after it.
+ *
+ * Speed (options, all on by default; exo_master_set_options(m, 0) restores the plain path,
+ * kept for comparison in bench/bench_master.py):
+ *  - OPT_STATE_SLOTS: an output that is a continuous state of its ME FMU is read from the
+ *    state vector instead of fmi2GetReal (which would make the FMU evaluate its model at
+ *    every read and again after its inputs are set);
+ *  - OPT_CACHE: fmi2SetTime/SetContinuousStates and the schedule are skipped when the FMUs
+ *    are already at that (t, x) (CVODE evaluates the root functions at the point of the step
+ *    it just accepted, and fmi2CompletedIntegratorStep wants the same point), and an input
+ *    is written only when its value changed;
+ *  - OPT_MERGE_EVENTS: when the only event at a stop time is a Co-Simulation sample, one ME
+ *    event iteration and one solver restart follow the sample (not one before and one after
+ *    it), and none at all when no value the ME FMUs see changed;
+ *  - OPT_JAC_CACHE: the difference-quotient Jacobian (the same formula as CVODE's, our own
+ *    callback) is kept across the solver restarts at the samples while it is younger than 50
+ *    steps, as CVODE keeps it between its own re-evaluations (msbj); a convergence failure
+ *    after a restart makes a fresh one;
+ *  - OPT_INIT_STEP: after a restart the first step is the largest step of the previous
+ *    segment (CVodeSetInitStep) instead of CVODE's initial-step estimate (which costs RHS
+ *    evaluations).
  *
  * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
  * input port writes slot + signal table + noise table to an FMU input.  The continuous
@@ -48,6 +71,15 @@
 enum { KIND_ME = 0, KIND_CS = 1 };
 enum { TYPE_REAL = 0, TYPE_INTEGER = 1, TYPE_BOOLEAN = 2 };
 enum { TABLE_ZOH = 0, TABLE_LINEAR = 1 };
+enum {
+    OPT_STATE_SLOTS = 1,
+    OPT_CACHE = 2,
+    OPT_MERGE_EVENTS = 4,
+    OPT_JAC_CACHE = 8,
+    OPT_INIT_STEP = 16,
+    OPT_ALL = 31
+};
+#define JAC_MAX_AGE 50              /* steps, CVODE's default msbj (CVLS_MSBJ = 51) */
 
 typedef struct {
     fmi2InstantiateTYPE *instantiate;
@@ -124,6 +156,13 @@ typedef struct {
     int src_slot, table, noise;   /* -1: none */
 } Port;
 
+typedef struct {
+    double t;
+    Ref ref;
+    double value;
+    int done;
+} ParamEvent;
+
 struct Master {
     char error[ERR_LEN];
     char last_log[ERR_LEN];
@@ -132,8 +171,10 @@ struct Master {
     Table *tables;
     size_t n_tables, cap_tables;
     Ref *slots;                   /* which variable a slot is read from */
+    int *slot_state;              /* index of the slot's variable among its FMU's states,
+                                     -1 when it is not a state */
     double *slot_value;
-    size_t n_slots, cap_slots;
+    size_t n_slots, cap_slots, cap_slot_state;
     Port *ports;
     size_t n_ports, cap_ports;
     int *schedule;                /* >= 0: read slot; < 0: write port (-op - 1) */
@@ -142,15 +183,30 @@ struct Master {
     size_t n_records, cap_records;
     double *event_times;          /* sorted time events (breakpoints of ZOH signals) */
     size_t n_event_times, event_cursor;
+    ParamEvent *param_events;     /* scheduled parameter changes, sorted by time */
+    size_t n_param_events, cap_param_events;
     int left_limit;               /* ZOH lookups take the left limit (inside a segment) */
+    double seg_t0;                /* start of the current segment: the right limit there */
+    int opt;                      /* OPT_* bits */
     int me_continuous;            /* the ME FMUs are in continuous-time mode: Integer and
                                      Boolean (discrete) inputs may not be set, they change
                                      only in the event iterations */
     /* run state */
     size_t nx, nz;
     double *zbuf;
+    const double *cur_x;          /* the states the ME FMUs hold (NULL: unknown) */
+    int cont_valid;               /* the ME FMUs are at (cont_t, cont_x), schedule run */
+    double cont_t;
+    double *cont_x;
+    double *port_last;            /* last value written to each port */
+    unsigned char *port_known;
+    void *cvode;                  /* for the Jacobian callback */
+    double *jac_cache;            /* nx * nx, column-major */
+    int jac_valid, jac_reused_in_segment;
+    long long jac_age;            /* accepted steps since the cached Jacobian was made */
+    double *jac_tmp;
     long long n_rhs, n_roots_calls, n_steps, n_state_events, n_step_events, n_time_events,
-        n_cs_steps, n_reinit;
+        n_cs_steps, n_reinit, n_jac, n_jac_reused, n_event_iterations, n_param_events_done;
 };
 
 typedef struct Master Master;
@@ -216,7 +272,15 @@ static int grow(void **p, size_t *cap, size_t need, size_t size)
 
 EXO_API Master *exo_master_new(void)
 {
-    return (Master *)calloc(1, sizeof(Master));
+    Master *m = (Master *)calloc(1, sizeof(Master));
+    if (m) m->opt = OPT_ALL;
+    return m;
+}
+
+/* OPT_* bits (default OPT_ALL; 0 = the plain path). */
+EXO_API void exo_master_set_options(Master *m, int options)
+{
+    m->opt = options & OPT_ALL;
 }
 
 EXO_API const char *exo_master_error(const Master *m)
@@ -294,9 +358,16 @@ EXO_API int exo_master_add_table(Master *m, const double *t, const double *v, si
     return (int)m->n_tables++;
 }
 
-EXO_API int exo_master_add_slot(Master *m, int fmu, int type, unsigned vr)
+/* state: the index of the variable among the FMU's continuous states (the order of
+   fmi2GetContinuousStates), -1 if it is not a state. */
+EXO_API int exo_master_add_slot(Master *m, int fmu, int type, unsigned vr, int state)
 {
     if (grow((void **)&m->slots, &m->cap_slots, m->n_slots + 1, sizeof(Ref))) return -1;
+    if (grow((void **)&m->slot_state, &m->cap_slot_state, m->n_slots + 1, sizeof(int)))
+        return -1;
+    m->slot_state[m->n_slots] = (fmu >= 0 && (size_t)fmu < m->n_fmus &&
+                                 m->fmus[fmu].kind == KIND_ME && type == TYPE_REAL &&
+                                 state >= 0 && (size_t)state < m->fmus[fmu].nx) ? state : -1;
     m->slots[m->n_slots].fmu = fmu;
     m->slots[m->n_slots].type = type;
     m->slots[m->n_slots].vr = vr;
@@ -347,6 +418,35 @@ EXO_API int exo_master_set_event_times(Master *m, const double *t, size_t n)
     return 0;
 }
 
+/* A parameter change at time t (> the start time): value reference vr of FMU fmu. */
+EXO_API int exo_master_add_param_event(Master *m, double t, int fmu, int type, unsigned vr,
+                                       double value)
+{
+    ParamEvent *e;
+    size_t k;
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus || !isfinite(t)) {
+        set_error(m, "parameter event: bad FMU index %d or time %g", fmu, t);
+        return -1;
+    }
+    if (grow((void **)&m->param_events, &m->cap_param_events, m->n_param_events + 1,
+             sizeof(ParamEvent))) return -1;
+    /* keep sorted by time (stable: equal times in the order given) */
+    k = m->n_param_events;
+    while (k > 0 && m->param_events[k - 1].t > t) {
+        m->param_events[k] = m->param_events[k - 1];
+        --k;
+    }
+    e = &m->param_events[k];
+    e->t = t;
+    e->ref.fmu = fmu;
+    e->ref.type = type;
+    e->ref.vr = vr;
+    e->value = value;
+    e->done = 0;
+    m->n_param_events++;
+    return 0;
+}
+
 /* ---- tables ---------------------------------------------------------------------------- */
 
 /* Index i with t[i] <= x < t[i+1] (right limit) or t[i] < x <= t[i+1] (left limit). */
@@ -370,9 +470,10 @@ static double table_value(Master *m, int id, double x)
     Table *tb = &m->tables[id];
     size_t i;
     if (tb->n == 1 || x <= tb->t[0]) return tb->v[0];
-    if (x >= tb->t[tb->n - 1] && !(m->left_limit && x == tb->t[tb->n - 1]))
+    const int left = m->left_limit && x > m->seg_t0;
+    if (x >= tb->t[tb->n - 1] && !(left && x == tb->t[tb->n - 1]))
         return tb->v[tb->n - 1];
-    i = table_index(tb, x, m->left_limit);
+    i = table_index(tb, x, left);
     if (tb->mode == TABLE_ZOH || i + 1 >= tb->n) return tb->v[i];
     {
         const double w = (x - tb->t[i]) / (tb->t[i + 1] - tb->t[i]);
@@ -439,9 +540,15 @@ static double port_value(Master *m, const Port *p, double t)
 static int write_port(Master *m, int port, double t)
 {
     const Port *p = &m->ports[port];
+    double v;
     if (m->me_continuous && p->ref.type != TYPE_REAL &&
         m->fmus[p->ref.fmu].kind == KIND_ME) return 0;
-    return write_value(m, &p->ref, port_value(m, p, t), t);
+    v = port_value(m, p, t);
+    if ((m->opt & OPT_CACHE) && m->port_known[port] && m->port_last[port] == v) return 0;
+    if (write_value(m, &p->ref, v, t)) return -1;
+    m->port_last[port] = v;
+    m->port_known[port] = 1;
+    return 0;
 }
 
 /* The continuous schedule: ME outputs and inputs in dependency order. */
@@ -451,7 +558,12 @@ static int run_schedule(Master *m, double t)
     for (k = 0; k < m->n_schedule; ++k) {
         const int op = m->schedule[k];
         if (op >= 0) {
-            if (read_value(m, &m->slots[op], t, &m->slot_value[op])) return -1;
+            const int si = m->slot_state[op];
+            if (si >= 0 && m->cur_x && (m->opt & OPT_STATE_SLOTS)) {
+                m->slot_value[op] = m->cur_x[m->fmus[m->slots[op].fmu].x_off + (size_t)si];
+            } else if (read_value(m, &m->slots[op], t, &m->slot_value[op])) {
+                return -1;
+            }
         } else if (write_port(m, -op - 1, t)) {
             return -1;
         }
@@ -463,13 +575,23 @@ static int run_schedule(Master *m, double t)
 static int set_continuous(Master *m, double t, const double *x)
 {
     size_t i;
+    if ((m->opt & OPT_CACHE) && m->cont_valid && t == m->cont_t &&
+        (m->nx == 0 || memcmp(x, m->cont_x, m->nx * sizeof(double)) == 0))
+        return 0;
+    m->cont_valid = 0;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME) continue;
         CHECK(f, f->api.set_time(f->c, t), t);
         if (f->nx) CHECK(f, f->api.set_states(f->c, x + f->x_off, f->nx), t);
     }
-    return run_schedule(m, t);
+    m->cur_x = x;
+    if (run_schedule(m, t)) return -1;
+    m->cur_x = NULL;
+    m->cont_t = t;
+    if (m->nx) memcpy(m->cont_x, x, m->nx * sizeof(double));
+    m->cont_valid = 1;
+    return 0;
 }
 
 /* ---- CVODE callbacks ------------------------------------------------------------------- */
@@ -500,6 +622,65 @@ static int roots(realtype t, N_Vector y, realtype *g, void *user)
         if (f->kind != KIND_ME || !f->nz) continue;
         CHECK(f, f->api.get_event_indicators(f->c, g + f->z_off, f->nz), t);
     }
+    return 0;
+}
+
+/*
+ * Difference-quotient Jacobian of the joint right-hand side, column j from one RHS
+ * evaluation at y + inc_j e_j, with CVODE's increment (cvLsDenseDQJac):
+ * inc_j = max(sqrt(uround) |y_j|, min_inc / w_j), min_inc = 1000 |h| uround N ||f||_wrms
+ * (1 if ||f|| = 0), w the error weights.  With OPT_JAC_CACHE, the call CVODE makes right
+ * after a restart (nst = 0, forced by the restart, not by a convergence failure) returns
+ * the Jacobian of the previous segment while it is younger than JAC_MAX_AGE steps.
+ */
+static int jac(realtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user, N_Vector tmp1,
+               N_Vector tmp2, N_Vector tmp3)
+{
+    Master *m = (Master *)user;
+    const size_t n = m->nx;
+    long int nst = 0;
+    realtype h = 0.0;
+    double *yv = N_VGetArrayPointer(y), *w = N_VGetArrayPointer(tmp1);
+    double fnorm, min_inc, srur;
+    size_t i, j;
+    (void)tmp3;
+    CVodeGetNumSteps(m->cvode, &nst);
+    if ((m->opt & OPT_JAC_CACHE) && m->jac_valid && nst == 0 && !m->jac_reused_in_segment &&
+        m->jac_age < JAC_MAX_AGE) {
+        for (j = 0; j < n; ++j)
+            memcpy(SUNDenseMatrix_Column(J, (sunindextype)j), m->jac_cache + j * n,
+                   n * sizeof(double));
+        m->jac_reused_in_segment = 1;
+        m->n_jac_reused++;
+        return 0;
+    }
+    m->n_jac++;
+    if (CVodeGetErrWeights(m->cvode, tmp1) < 0) return -1;
+    CVodeGetCurrentStep(m->cvode, &h);
+    srur = sqrt(UNIT_ROUNDOFF);
+    fnorm = N_VWrmsNorm(fy, tmp1);
+    min_inc = fnorm != 0.0 ? 1000.0 * fabs(h) * UNIT_ROUNDOFF * (double)n * fnorm : 1.0;
+    for (j = 0; j < n; ++j) {
+        const double yj = yv[j];
+        double inc = srur * fabs(yj);
+        double *col = SUNDenseMatrix_Column(J, (sunindextype)j);
+        const double *fv = N_VGetArrayPointer(fy);
+        const double *f2 = N_VGetArrayPointer(tmp2);
+        if (min_inc / w[j] > inc) inc = min_inc / w[j];
+        yv[j] = yj + inc;
+        if (rhs(t, y, tmp2, user)) {
+            yv[j] = yj;
+            return -1;
+        }
+        yv[j] = yj;
+        for (i = 0; i < n; ++i) col[i] = (f2[i] - fv[i]) / inc;
+    }
+    for (j = 0; j < n; ++j)
+        memcpy(m->jac_cache + j * n, SUNDenseMatrix_Column(J, (sunindextype)j),
+               n * sizeof(double));
+    m->jac_valid = 1;
+    m->jac_age = 0;
+    m->jac_reused_in_segment = 1;     /* a second call in this segment: make a fresh one */
     return 0;
 }
 
@@ -591,15 +772,18 @@ static int apply_starts(Master *m, Fmu *f, double t0)
     return 0;
 }
 
-/* Read the outputs of CS FMUs into their slots. */
-static int read_cs_slots(Master *m, double t, int only_fmu)
+/* Read the outputs of CS FMUs into their slots; *changed (if given) is set when a value
+   differs from the one held before. */
+static int read_cs_slots(Master *m, double t, int only_fmu, int *changed)
 {
     size_t s;
     for (s = 0; s < m->n_slots; ++s) {
         const Ref *r = &m->slots[s];
+        const double before = m->slot_value[s];
         if (m->fmus[r->fmu].kind != KIND_CS) continue;
         if (only_fmu >= 0 && r->fmu != only_fmu) continue;
         if (read_value(m, r, t, &m->slot_value[s])) return -1;
+        if (changed && !(m->slot_value[s] == before)) *changed = 1;
     }
     return 0;
 }
@@ -618,11 +802,48 @@ static int write_cs_ports(Master *m, double t, int only_fmu)
 
 /* Event iteration of all ME FMUs at time t (FMUs in event mode on entry when enter != 0).
    Sets *states_changed when an FMU re-initialised its states (then x is refreshed). */
+static int apply_param_events(Master *m, double t, double eps, int kind)
+{
+    size_t k;
+    for (k = 0; k < m->n_param_events; ++k) {
+        ParamEvent *e = &m->param_events[k];
+        Fmu *f = &m->fmus[e->ref.fmu];
+        if (e->done || f->kind != kind) continue;
+        if (e->t > t + eps) break;
+        if (write_value(m, &e->ref, e->value, t)) {
+            char buf[ERR_LEN];
+            snprintf(buf, sizeof buf, "%s", m->error);
+            snprintf(m->error, sizeof m->error, "scheduled parameter change at t = %.9g "
+                     "(value reference %u of '%s' to %.9g; a tunable parameter?): %.1800s",
+                     e->t, e->ref.vr, f->name, e->value, buf);
+            return -1;
+        }
+        e->done = 1;
+        m->n_param_events_done++;
+    }
+    return 0;
+}
+
+/* The earliest scheduled change of an ME FMU's parameter after t (INFINITY if none). */
+static double next_param_event(const Master *m, double t, double eps)
+{
+    size_t k;
+    for (k = 0; k < m->n_param_events; ++k) {
+        const ParamEvent *e = &m->param_events[k];
+        if (!e->done && m->fmus[e->ref.fmu].kind == KIND_ME && e->t > t + eps) return e->t;
+    }
+    return INFINITY;
+}
+
 static int me_event_iteration(Master *m, double t, double *x, int enter, int *terminate)
 {
     size_t i;
     int iter;
+    const double eps = 1e-12 * (fabs(t) > 1.0 ? fabs(t) : 1.0);
     *terminate = 0;
+    m->cont_valid = 0;
+    m->cur_x = NULL;
+    m->n_event_iterations++;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME) continue;
@@ -630,6 +851,7 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
         if (enter) CHECK(f, f->api.enter_event_mode(f->c), t);
     }
     m->me_continuous = 0;
+    if (enter && apply_param_events(m, t, eps, KIND_ME)) return -1;
     for (iter = 0; iter < 100; ++iter) {
         int again = 0;
         if (run_schedule(m, t)) return -1;
@@ -656,7 +878,13 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
         if (f->nx) CHECK(f, f->api.get_states(f->c, x + f->x_off, f->nx), t);
     }
     m->me_continuous = 1;
-    return run_schedule(m, t);
+    m->cur_x = x;
+    if (run_schedule(m, t)) return -1;
+    m->cur_x = NULL;
+    m->cont_t = t;
+    if (m->nx) memcpy(m->cont_x, x, m->nx * sizeof(double));
+    m->cont_valid = 1;
+    return 0;
 }
 
 static int record_row(Master *m, double t, double *row)
@@ -715,10 +943,29 @@ static int solver_new(Master *m, Solver *s, double t0, const double *x0, double 
     if (max_step > 0.0 && CVodeSetMaxStep(s->cvode, max_step)) goto fail;
     if (CVodeSetMaxNumSteps(s->cvode, 100000)) goto fail;
     if (m->nz && CVodeRootInit(s->cvode, (int)m->nz, roots)) goto fail;
+    if ((m->opt & OPT_JAC_CACHE) && CVodeSetJacFn(s->cvode, jac)) goto fail;
+    m->cvode = s->cvode;
     return 0;
 fail:
     if (m->error[0] == '\0') set_error(m, "CVODE could not be set up (%zu states)", m->nx);
     return -1;
+}
+
+/* Restart CVODE at (t, x) after an event; h0 > 0: the first step (OPT_INIT_STEP). */
+static int solver_restart(Master *m, Solver *s, double t, const double *x, double h0)
+{
+    size_t i;
+    for (i = 0; i < m->nx; ++i) NV_Ith_S(s->y, i) = x[i];
+    if (!(m->opt & OPT_JAC_CACHE)) {
+        long int nje = 0;
+        CVodeGetNumJacEvals(s->cvode, &nje);     /* CVODE's own DQ Jacobian: its counter */
+        m->n_jac += nje;                         /* restarts with the solver */
+    }
+    if (CVodeReInit(s->cvode, t, s->y) < 0) return -1;
+    m->n_reinit++;
+    m->jac_reused_in_segment = 0;
+    if ((m->opt & OPT_INIT_STEP) && h0 > 0.0 && CVodeSetInitStep(s->cvode, h0) < 0) return -1;
+    return 0;
 }
 
 /* Next ZOH breakpoint strictly after t (advances the cursor past times <= t). */
@@ -730,9 +977,10 @@ static double next_table_event(Master *m, double t, double eps)
 }
 
 /*
- * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (10
+ * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (14
  * numbers): rows written, RHS evaluations, CVODE steps, state events, step events, time
- * events, CS steps, solver restarts, root-function evaluations, final time.
+ * events, CS steps, solver restarts, root-function evaluations, final time, Jacobian
+ * evaluations, Jacobian reuses after a restart, ME event iterations, parameter changes.
  * Returns 0, or -1 with exo_master_error() set.
  */
 EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, double rtol,
@@ -747,15 +995,25 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     const double eps_scale = 1e-12;
     int any_me = 0;
     N_Vector s_ytmp = NULL;
+    double h_seg_max = 0.0;          /* largest step of the current segment */
 
     memset(&s, 0, sizeof s);
     m->error[0] = '\0';
     m->last_log[0] = '\0';
     m->n_rhs = m->n_roots_calls = m->n_steps = m->n_state_events = m->n_step_events = 0;
     m->n_time_events = m->n_cs_steps = m->n_reinit = 0;
+    m->n_jac = m->n_jac_reused = m->n_event_iterations = m->n_param_events_done = 0;
     m->event_cursor = 0;
     m->left_limit = 0;
+    m->seg_t0 = t0;
     m->me_continuous = 0;
+    m->cont_valid = 0;
+    m->cur_x = NULL;
+    m->jac_valid = 0;
+    m->jac_age = 0;
+    m->jac_reused_in_segment = 0;
+    m->cvode = NULL;
+    for (i = 0; i < m->n_param_events; ++i) m->param_events[i].done = 0;
     if (!(t_stop > t0) || !(dt_out > 0.0)) {
         set_error(m, "need t_stop > t0 and dt_out > 0 (got t0 = %g, t_stop = %g, dt_out = %g)",
                   t0, t_stop, dt_out);
@@ -773,12 +1031,28 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
         f->k_step = 0;
     }
     free(m->slot_value);
+    free(m->cont_x);
+    free(m->port_last);
+    free(m->port_known);
+    free(m->jac_cache);
     m->slot_value = (double *)calloc(m->n_slots ? m->n_slots : 1, sizeof(double));
+    m->cont_x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    m->port_last = (double *)calloc(m->n_ports ? m->n_ports : 1, sizeof(double));
+    m->port_known = (unsigned char *)calloc(m->n_ports ? m->n_ports : 1, 1);
+    m->jac_cache = (double *)calloc(m->nx ? m->nx * m->nx : 1, sizeof(double));
     x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
     xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
-    if (!m->slot_value || !x || !xtmp) {
+    if (!m->slot_value || !m->cont_x || !m->port_last || !m->port_known || !m->jac_cache ||
+        !x || !xtmp) {
         set_error(m, "out of memory");
         goto done;
+    }
+    for (i = 0; i < m->n_param_events; ++i) {
+        if (!(m->param_events[i].t > t0)) {
+            set_error(m, "a scheduled parameter change at t = %g is not after the start "
+                      "time %g (set the parameter's value instead)", m->param_events[i].t, t0);
+            goto done;
+        }
     }
 
     /* instantiate, start values, initialisation mode */
@@ -794,14 +1068,14 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     /* propagate initial values (twice: CS outputs feed ME inputs and back) */
     for (i = 0; i < 2; ++i) {
         if (run_schedule(m, t0)) goto done;
-        if (read_cs_slots(m, t0, -1)) goto done;
+        if (read_cs_slots(m, t0, -1, NULL)) goto done;
         if (write_cs_ports(m, t0, -1)) goto done;
     }
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (check(m, f, f->api.exit_init(f->c), "fmi2ExitInitializationMode", t0)) goto done;
     }
-    if (read_cs_slots(m, t0, -1)) goto done;
+    if (read_cs_slots(m, t0, -1, NULL)) goto done;
     for (i = 0; i < m->n_fmus; ++i) any_me |= m->fmus[i].kind == KIND_ME;
     if (any_me && me_event_iteration(m, t0, x, 0, &terminate)) goto done;
     if (!any_me && run_schedule(m, t0)) goto done;
@@ -812,7 +1086,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     }
 
     while (!terminate) {
-        double t_next = t_stop, t_out;
+        double t_next = t_stop, t_out, t_cs = INFINITY, t_other = INFINITY;
         int any_cs_due = 0;
         const double eps = eps_scale * (fabs(t) > 1.0 ? fabs(t) : 1.0);
 
@@ -822,6 +1096,10 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
             if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps) any_cs_due = 1;
         }
         if (any_cs_due) {
+            int changed = 0;
+            /* scheduled parameter changes of CS FMUs: before their first step at or after
+               the change's time */
+            if (apply_param_events(m, t, eps, KIND_CS)) goto done;
             for (i = 0; i < m->n_fmus; ++i) {   /* Jacobi: all due FMUs see the same inputs */
                 Fmu *f = &m->fmus[i];
                 if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps &&
@@ -836,15 +1114,16 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
                 if (check(m, f, f->api.do_step(f->c, t, h, fmi2True), "fmi2DoStep", t))
                     goto done;
                 m->n_cs_steps++;
-                if (read_cs_slots(m, t, (int)i)) goto done;
+                if (read_cs_slots(m, t, (int)i, &changed)) goto done;
             }
-            /* the held outputs changed: an event for the ME FMUs */
-            if (any_me) {
+            /* the held outputs changed: an event for the ME FMUs (with OPT_MERGE_EVENTS
+               none when no held value changed and the FMUs' states are all integrated) */
+            if (any_me && (changed || !(m->opt & OPT_MERGE_EVENTS) || !m->nx)) {
                 if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
                 if (m->nx) {
-                    for (i = 0; i < m->nx; ++i) NV_Ith_S(s.y, i) = x[i];
-                    if (CVodeReInit(s.cvode, t, s.y) < 0) goto done;
-                    m->n_reinit++;
+                    if (solver_restart(m, &s, t, x, h_seg_max)) goto done;
+                    h_seg_max = 0.0;
+                    m->seg_t0 = t;
                 }
             }
         }
@@ -859,20 +1138,25 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
         }
         if (t >= t_stop - eps || terminate) break;
 
-        /* 3. the next stop: CS sample, FMU time event, ZOH breakpoint, end */
+        /* 3. the next stop: CS sample, FMU time event, ZOH breakpoint, parameter change,
+           end */
         for (i = 0; i < m->n_fmus; ++i) {
             Fmu *f = &m->fmus[i];
             if (f->kind == KIND_CS) {
                 const double ts = cs_next_sample(f, t0);
-                if (ts < t_next) t_next = ts;
-            } else if (f->next_event_time > t + eps && f->next_event_time < t_next) {
-                t_next = f->next_event_time;
+                if (ts < t_cs) t_cs = ts;
+            } else if (f->next_event_time > t + eps && f->next_event_time < t_other) {
+                t_other = f->next_event_time;
             }
         }
         {
             const double te = next_table_event(m, t, eps);
-            if (te < t_next) t_next = te;
+            const double tp = next_param_event(m, t, eps);
+            if (te < t_other) t_other = te;
+            if (tp < t_other) t_other = tp;
         }
+        if (t_cs < t_next) t_next = t_cs;
+        if (t_other < t_next) t_next = t_other;
 
         /* 4. integrate to t_next (or to the first state or step event before it) */
         if (m->nx == 0) {
@@ -893,13 +1177,16 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
                 row++;
             }
             t = t_next;
+            m->seg_t0 = t;
             m->n_time_events++;
+            if (any_me && me_event_iteration(m, t, x, 1, &terminate)) goto done;
         } else {
             realtype tret = t;
             int state_event = 0, step_event = 0, time_event = 0;
             if (CVodeSetStopTime(s.cvode, t_next) < 0) goto done;
             for (;;) {
                 int flag;
+                realtype h_last = 0.0;
                 m->left_limit = 1;
                 flag = CVode(s.cvode, t_next, s.y, &tret, CV_ONE_STEP);
                 m->left_limit = 0;
@@ -912,6 +1199,9 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
                     goto done;
                 }
                 m->n_steps++;
+                m->jac_age++;
+                if (CVodeGetLastStep(s.cvode, &h_last) == CV_SUCCESS && h_last > h_seg_max)
+                    h_seg_max = h_last;
                 /* output instants before tret: interpolated within the last step */
                 while (row < rows) {
                     t_out = t0 + (double)row * dt_out;
@@ -949,19 +1239,29 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
             m->n_state_events += state_event;
             m->n_step_events += step_event;
             m->n_time_events += time_event;
-        }
-        /* ME event iteration at t (right limits of the signals); restart the solver */
-        if (any_me) {
-            if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
-            if (m->nx) {
-                for (i = 0; i < m->nx; ++i) NV_Ith_S(s.y, i) = x[i];
-                if (CVodeReInit(s.cvode, t, s.y) < 0) goto done;
-                m->n_reinit++;
+            /* ME event iteration at t (right limits of the signals); restart the solver.
+               With OPT_MERGE_EVENTS, a stop that is only a CS sample gets its event
+               iteration after the CS step (step 1), if the step changed a held value. */
+            if (!((m->opt & OPT_MERGE_EVENTS) && time_event && !state_event && !step_event &&
+                  !terminate && t_cs <= t_next && t_other > t_next + eps)) {
+                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+                if (solver_restart(m, &s, t, x, h_seg_max)) goto done;
+                h_seg_max = 0.0;
+                m->seg_t0 = t;
+            } else {
+                /* the ME FMUs stay in continuous-time mode at (t, x); values at t are the
+                   left limits, equal to the right ones (no breakpoint, no event here) */
+                m->seg_t0 = t;
             }
         }
     }
     rc = 0;
 done:
+    if (s.cvode && !(m->opt & OPT_JAC_CACHE)) {
+        long int nje = 0;
+        CVodeGetNumJacEvals(s.cvode, &nje);
+        m->n_jac += nje;
+    }
     if (stats) {
         stats[0] = (double)row;
         stats[1] = (double)m->n_rhs;
@@ -973,9 +1273,14 @@ done:
         stats[7] = (double)m->n_reinit;
         stats[8] = (double)m->n_roots_calls;
         stats[9] = t;
+        stats[10] = (double)m->n_jac;
+        stats[11] = (double)m->n_jac_reused;
+        stats[12] = (double)m->n_event_iterations;
+        stats[13] = (double)m->n_param_events_done;
     }
     if (s_ytmp) N_VDestroy(s_ytmp);
     solver_free(&s);
+    m->cvode = NULL;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->c) {
@@ -1005,11 +1310,17 @@ EXO_API void exo_master_free(Master *m)
     free(m->fmus);
     free(m->tables);
     free(m->slots);
+    free(m->slot_state);
     free(m->slot_value);
     free(m->ports);
     free(m->schedule);
     free(m->records);
     free(m->event_times);
+    free(m->param_events);
     free(m->zbuf);
+    free(m->cont_x);
+    free(m->port_last);
+    free(m->port_known);
+    free(m->jac_cache);
     free(m);
 }
