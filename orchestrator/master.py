@@ -39,7 +39,8 @@ _TYPE_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
 _MODE_CODE = {"zoh": 0, "linear": 1}
 STAT_NAMES = ("rows", "rhs_evaluations", "steps", "state_events", "step_events", "time_events",
               "cs_steps", "solver_restarts", "root_evaluations", "final_time",
-              "jacobian_evaluations", "jacobian_reuses", "event_iterations", "parameter_changes")
+              "jacobian_evaluations", "jacobian_reuses", "event_iterations", "parameter_changes",
+              "error_test_failures", "convergence_failures")
 OPTIONS = {"state_slots": 1, "cache": 2, "merge_events": 4, "jacobian_cache": 8,
            "initial_step": 16}
 """Speed options of the native loop (orchestrator/native/master.c, OPT_*); all on by

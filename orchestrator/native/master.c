@@ -41,7 +41,9 @@
  *    after a restart makes a fresh one;
  *  - OPT_INIT_STEP: after a restart the first step is the largest step of the previous
  *    segment (CVodeSetInitStep) instead of CVODE's initial-step estimate (which costs RHS
- *    evaluations).
+ *    evaluations; the first accepted step of the previous segment as the start was tried
+ *    too: it is small, the step-size growth limit keeps the whole segment small, twice the
+ *    steps).
  *
  * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
  * input port writes slot + signal table + noise table to an FMU input.  The continuous
@@ -202,11 +204,12 @@ struct Master {
     unsigned char *port_known;
     void *cvode;                  /* for the Jacobian callback */
     double *jac_cache;            /* nx * nx, column-major */
-    int jac_valid, jac_reused_in_segment;
+    int jac_valid;
     long long jac_age;            /* accepted steps since the cached Jacobian was made */
     double *jac_tmp;
     long long n_rhs, n_roots_calls, n_steps, n_state_events, n_step_events, n_time_events,
-        n_cs_steps, n_reinit, n_jac, n_jac_reused, n_event_iterations, n_param_events_done;
+        n_cs_steps, n_reinit, n_jac, n_jac_reused, n_event_iterations, n_param_events_done,
+        n_err_fails, n_conv_fails;
 };
 
 typedef struct Master Master;
@@ -630,27 +633,29 @@ static int roots(realtype t, N_Vector y, realtype *g, void *user)
  * evaluation at y + inc_j e_j, with CVODE's increment (cvLsDenseDQJac):
  * inc_j = max(sqrt(uround) |y_j|, min_inc / w_j), min_inc = 1000 |h| uround N ||f||_wrms
  * (1 if ||f|| = 0), w the error weights.  With OPT_JAC_CACHE, the call CVODE makes right
- * after a restart (nst = 0, forced by the restart, not by a convergence failure) returns
- * the Jacobian of the previous segment while it is younger than JAC_MAX_AGE steps.
+ * after a restart (nst = 0, forced by the restart) returns the Jacobian of the previous
+ * segment while it is younger than JAC_MAX_AGE steps and the Newton iteration has not failed
+ * to converge since the restart (CVODE calls again with nst = 0 after an error-test failure
+ * of the first step too: the cached one still serves then).
  */
 static int jac(realtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user, N_Vector tmp1,
                N_Vector tmp2, N_Vector tmp3)
 {
     Master *m = (Master *)user;
     const size_t n = m->nx;
-    long int nst = 0;
+    long int nst = 0, ncf = 0;
     realtype h = 0.0;
     double *yv = N_VGetArrayPointer(y), *w = N_VGetArrayPointer(tmp1);
     double fnorm, min_inc, srur;
     size_t i, j;
     (void)tmp3;
     CVodeGetNumSteps(m->cvode, &nst);
-    if ((m->opt & OPT_JAC_CACHE) && m->jac_valid && nst == 0 && !m->jac_reused_in_segment &&
+    CVodeGetNumNonlinSolvConvFails(m->cvode, &ncf);
+    if ((m->opt & OPT_JAC_CACHE) && m->jac_valid && nst == 0 && ncf == 0 &&
         m->jac_age < JAC_MAX_AGE) {
         for (j = 0; j < n; ++j)
             memcpy(SUNDenseMatrix_Column(J, (sunindextype)j), m->jac_cache + j * n,
                    n * sizeof(double));
-        m->jac_reused_in_segment = 1;
         m->n_jac_reused++;
         return 0;
     }
@@ -680,7 +685,6 @@ static int jac(realtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user, N_V
                n * sizeof(double));
     m->jac_valid = 1;
     m->jac_age = 0;
-    m->jac_reused_in_segment = 1;     /* a second call in this segment: make a fresh one */
     return 0;
 }
 
@@ -952,10 +956,21 @@ fail:
 }
 
 /* Restart CVODE at (t, x) after an event; h0 > 0: the first step (OPT_INIT_STEP). */
+/* CVODE's failure counters restart with the solver: add them up before a restart. */
+static void solver_counters(Master *m, void *cvode)
+{
+    long int ne = 0, nc = 0;
+    CVodeGetNumErrTestFails(cvode, &ne);
+    CVodeGetNumNonlinSolvConvFails(cvode, &nc);
+    m->n_err_fails += ne;
+    m->n_conv_fails += nc;
+}
+
 static int solver_restart(Master *m, Solver *s, double t, const double *x, double h0)
 {
     size_t i;
     for (i = 0; i < m->nx; ++i) NV_Ith_S(s->y, i) = x[i];
+    solver_counters(m, s->cvode);
     if (!(m->opt & OPT_JAC_CACHE)) {
         long int nje = 0;
         CVodeGetNumJacEvals(s->cvode, &nje);     /* CVODE's own DQ Jacobian: its counter */
@@ -963,7 +978,6 @@ static int solver_restart(Master *m, Solver *s, double t, const double *x, doubl
     }
     if (CVodeReInit(s->cvode, t, s->y) < 0) return -1;
     m->n_reinit++;
-    m->jac_reused_in_segment = 0;
     if ((m->opt & OPT_INIT_STEP) && h0 > 0.0 && CVodeSetInitStep(s->cvode, h0) < 0) return -1;
     return 0;
 }
@@ -977,10 +991,11 @@ static double next_table_event(Master *m, double t, double eps)
 }
 
 /*
- * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (14
+ * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (16
  * numbers): rows written, RHS evaluations, CVODE steps, state events, step events, time
  * events, CS steps, solver restarts, root-function evaluations, final time, Jacobian
- * evaluations, Jacobian reuses after a restart, ME event iterations, parameter changes.
+ * evaluations, Jacobian reuses after a restart, ME event iterations, parameter changes,
+ * error-test failures, nonlinear-solver convergence failures.
  * Returns 0, or -1 with exo_master_error() set.
  */
 EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, double rtol,
@@ -995,7 +1010,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     const double eps_scale = 1e-12;
     int any_me = 0;
     N_Vector s_ytmp = NULL;
-    double h_seg_max = 0.0;          /* largest step of the current segment */
+    double h_seg_max = 0.0;        /* largest step of the current segment */
 
     memset(&s, 0, sizeof s);
     m->error[0] = '\0';
@@ -1003,6 +1018,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     m->n_rhs = m->n_roots_calls = m->n_steps = m->n_state_events = m->n_step_events = 0;
     m->n_time_events = m->n_cs_steps = m->n_reinit = 0;
     m->n_jac = m->n_jac_reused = m->n_event_iterations = m->n_param_events_done = 0;
+    m->n_err_fails = m->n_conv_fails = 0;
     m->event_cursor = 0;
     m->left_limit = 0;
     m->seg_t0 = t0;
@@ -1011,7 +1027,6 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     m->cur_x = NULL;
     m->jac_valid = 0;
     m->jac_age = 0;
-    m->jac_reused_in_segment = 0;
     m->cvode = NULL;
     for (i = 0; i < m->n_param_events; ++i) m->param_events[i].done = 0;
     if (!(t_stop > t0) || !(dt_out > 0.0)) {
@@ -1262,6 +1277,7 @@ done:
         CVodeGetNumJacEvals(s.cvode, &nje);
         m->n_jac += nje;
     }
+    if (s.cvode) solver_counters(m, s.cvode);
     if (stats) {
         stats[0] = (double)row;
         stats[1] = (double)m->n_rhs;
@@ -1277,6 +1293,8 @@ done:
         stats[11] = (double)m->n_jac_reused;
         stats[12] = (double)m->n_event_iterations;
         stats[13] = (double)m->n_param_events_done;
+        stats[14] = (double)m->n_err_fails;
+        stats[15] = (double)m->n_conv_fails;
     }
     if (s_ytmp) N_VDestroy(s_ytmp);
     solver_free(&s);
