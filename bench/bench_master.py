@@ -8,7 +8,10 @@ examples/systems/plant_arm.toml) is run
    embedded integrators), the "Python master" the issue compares against.
 
 Then the scenario thesis.admittance_constant (plant ME + arm ME + GsLqrConstant CS at 1 ms,
-orchestrator/scenarios): its real-time factor in the native master (issue target >= 200x), and the
+orchestrator/scenarios): its real-time factor in the native master (issue target >= 200x) with
+the speed options (orchestrator.master.OPTIONS) all on and all off (the plain path: two event
+iterations and CVODE restarts per sample, CVODE's own Jacobian at each), side by side in the
+same run, with the solver counters per controller sample, and the
 same three FMUs all as Co-Simulation FMUs (1 ms communication step, voluntary torque held at its
 bias 2 N m because libcosim has no signal sources) run by this master and by libcosim
 (libcosimpy) in the same process, as a ratio.
@@ -28,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from orchestrator.master import simulate
+from orchestrator.master import ALL_OPTIONS, simulate
 from orchestrator.system import load_system
 from tests.fmi_helpers import instance
 
@@ -86,11 +89,30 @@ def admittance(stop: float) -> None:
     sc = load_scenario("thesis.admittance_constant")
     raw = apply_overrides(sc.system_raw, [f"system.stop={stop}"])
     me = build_system(raw)
-    simulate(me)
-    r_me = min((simulate(me) for _ in range(3)), key=lambda r: r.wall_time)
     print(f"thesis.admittance_constant, {stop:g} s (plant + arm ME joint CVODE, controller CS 1 ms)")
-    print(f"  native master: {r_me.wall_time * 1e3:8.2f} ms  {r_me.real_time_factor:8.0f}x real "
-          "time (issue target >= 200x)")
+    best = {}
+    for label, opts in (("plain path (options=0)", 0), ("speed options on", ALL_OPTIONS)):
+        simulate(me, options=opts)
+        runs = []
+        for _ in range(3):            # wall time and CPU time of this process (shared machine)
+            c0 = time.process_time()
+            r = simulate(me, options=opts)
+            runs.append((r, time.process_time() - c0))
+        r, cpu = min(runs, key=lambda rc: rc[0].wall_time)
+        best[opts] = r
+        st, n = r.stats, r.stats["cs_steps"]
+        print(f"  {label:24s} {r.wall_time * 1e3:8.2f} ms  {r.real_time_factor:6.0f}x real time "
+              f"(CPU {stop / cpu:5.0f}x; issue target >= 200x)")
+        print("      per sample: " + ", ".join(
+            f"{k} {st[key] / n:.2f}" for k, key in (
+                ("steps", "steps"), ("RHS", "rhs_evaluations"), ("roots", "root_evaluations"),
+                ("Jacobians", "jacobian_evaluations"), ("reused", "jacobian_reuses"),
+                ("restarts", "solver_restarts"), ("event iterations", "event_iterations"),
+                ("error-test failures", "error_test_failures"))))
+    print(f"  speed-up: {best[0].wall_time / best[ALL_OPTIONS].wall_time:.2f}x; largest "
+          "difference of the recorded variables between the paths: " + ", ".join(
+              f"{k} {float(abs(best[0][k] - best[ALL_OPTIONS][k]).max()):.1e}"
+              for k in ("plant.theta_p", "arm.tau_act")))
     # all-CS variant: the same FMUs, every one stepped at 1 ms
     cs_raw = copy.deepcopy(raw)
     for f in cs_raw["fmus"].values():
