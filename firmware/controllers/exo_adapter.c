@@ -3,8 +3,8 @@
  * firmware/control/exo_controller.h and calls the very functions the DUE control interrupt calls.
  *
  * The configuration is the manifest's constant `configuration` (an EXO_PRESET_*); the tunable
- * parameters of the FMU (M_a, B_a, G_a, advantage, tau_pay_hand, gain set, input units, Ts) are
- * written over the preset, in float, as the firmware stores them.  model_sample is the control
+ * parameters of the FMU (M_a, B_a, G_a, advantage, tau_pay_hand, tau_pay_init, lqri_G_p, gain set,
+ * input units, Ts; reference = 1 selects theta_ref_ext as the high level) are written over the preset, in float, as the firmware stores them.  model_sample is the control
  * interrupt: raw counts (or calibrated values) in, duty/dir/enable/current out.
  */
 #include <stddef.h>
@@ -27,6 +27,9 @@ static int32_t fill_params(const ModelData *m, exo_params *p)
     p->G_a = (float)m->r[R_G_a];
     p->advantage = (float)m->r[R_advantage];
     p->tau_pay_hand = (float)m->r[R_tau_pay_hand];
+    p->tau_pay_init = (float)m->r[R_tau_pay_init];
+    p->lqri_G_p = (float)m->r[R_lqri_G_p];
+    if (m->i[I_reference] == 1) p->high_level = EXO_HIGH_EXTERNAL; /* theta_ref_ext */
     return 0;
 }
 
