@@ -58,8 +58,11 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
     maximum falls below ``level * amplitude`` (-3 dB: 0.708 of 1 rad). When no cycle falls below
     it, the thesis takes the frequency of the cycle with the smallest maximum ("the maximum
     position does not go below 0.708 rad, therefore the bandwidth will be considered as the
-    frequency at 33 seconds"); ``below_3db`` says which rule applied. Cycles are taken at
-    their peak time; the last, incomplete cycle is ignored.
+    frequency at 33 seconds"); ``below_3db`` says which rule applied. When even the smallest
+    maximum reaches the full ``amplitude`` (to 0.1 %) (no attenuation anywhere) that rule would pick noise;
+    the loop then followed to the end of the chirp and the bandwidth is reported as the chirp's
+    end frequency, a lower bound (``at_least`` = 1; the thesis' "more than 2 pi rad/s" of
+    section 4.2). Cycles are taken at their peak time; the last, incomplete cycle is ignored.
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -78,7 +81,13 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
     threshold = level * amplitude
     below = np.nonzero(peaks_a < threshold)[0]
     k = int(below[0]) if len(below) else int(np.argmin(peaks_a))
-    f = chirp_frequency(np.array([times_a[k]]), f0, f1, duration, start_time, method)[0]
+    # to 0.1 %: the sampled peak of a followed sine lies a little below the true one
+    at_least = not len(below) and bool(peaks_a.min() >= amplitude * (1.0 - 1e-3))
+    if at_least:
+        f = chirp_frequency(np.array([start_time + duration]), f0, f1, duration, start_time,
+                            method)[0]
+    else:
+        f = chirp_frequency(np.array([times_a[k]]), f0, f1, duration, start_time, method)[0]
     return {"bandwidth_rad_s": float(2.0 * np.pi * f), "below_3db": float(len(below) > 0),
             "min_peak_rad": float(peaks_a.min()), "bandwidth_time_s": float(times_a[k]),
-            "cycles": float(len(peaks_a))}
+            "cycles": float(len(peaks_a)), "at_least": float(at_least)}

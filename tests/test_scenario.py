@@ -91,6 +91,47 @@ def test_chirp_bandwidth_of_a_first_order_lag(wc: float) -> None:
     assert abs(res["bandwidth_rad_s"] - wc) <= 2 * df + 0.02 * wc
 
 
+def test_chirp_bandwidth_without_attenuation_is_the_chirp_end_as_a_lower_bound() -> None:
+    """A loop that follows the whole chirp (response = reference, gain 1 everywhere) has no
+    -3 dB point inside the sweep: the bandwidth is at least the end frequency 2 pi f1 (section
+    4.2: "more than 2 pi rad/s"), not the frequency of whichever cycle happens to peak lowest."""
+    f0, f1, dur, amp, bias = 0.01, 1.0, 100.0, 0.8, 1.0
+    t = np.arange(0.0, dur, 1e-3)
+    ref = bias + amp * np.sin(2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t**2))
+    res = chirp_bandwidth(t, ref, ref, bias, amp, f0, f1, dur)
+    assert res["at_least"] == 1.0 and res["below_3db"] == 0.0
+    assert res["bandwidth_rad_s"] == pytest.approx(2 * np.pi * f1)
+    # a dip to 0.9 of the amplitude (above -3 dB) keeps the thesis' smallest-maximum rule
+    env = np.where((t > 40) & (t < 50), 0.9, 1.0)
+    res = chirp_bandwidth(t, bias + env * (ref - bias), ref, bias, amp, f0, f1, dur)
+    assert res["at_least"] == 0.0 and 40.0 < res["bandwidth_time_s"] < 50.0
+
+
+@pytest.mark.parametrize("fmi", ["2", "3"])
+def test_controller_fmu_reference_and_initial_payload_parameters(fmi: str) -> None:
+    """exo_variables.toml parameters added for the scenarios: reference = 1 makes the Lqri FMU
+    (whose preset is the admittance) follow theta_ref_ext exactly; tau_pay_init is the
+    estimator's start: at theta_p = theta_m = 0 the Appendix C update adds
+    0.05 (|tau_vsm| - |tau_pay sin 0|) = 0, so the estimate stays at the given value."""
+    from fmpy import simulate_fmu
+
+    build = Path(__file__).resolve().parent.parent / "build" / "fmus" / f"fmi{fmi}"
+    r = simulate_fmu(str(build / "Lqri.fmu"), stop_time=0.005, output_interval=1e-3,
+                     start_values={"input_units": 1, "reference": 1, "theta_ref_ext": 0.7},
+                     output=["theta_ref", "faults"])
+    assert np.all(r["faults"] == 0)
+    np.testing.assert_allclose(r["theta_ref"][1:], 0.7, rtol=1e-6)   # float32 of 0.7
+    r = simulate_fmu(str(build / "Lqri.fmu"), stop_time=0.005, output_interval=1e-3,
+                     start_values={"input_units": 1, "theta_ref_ext": 0.7},
+                     output=["theta_ref"])
+    assert np.all(np.abs(r["theta_ref"]) < 1e-3)    # admittance at rest with no torque
+    r = simulate_fmu(str(build / "GsLqrConstant.fmu"), stop_time=0.005, output_interval=1e-3,
+                     start_values={"input_units": 1, "tau_pay_init": 3.25},
+                     output=["tau_pay_hat", "faults"])
+    assert np.all(r["faults"] == 0)
+    np.testing.assert_allclose(r["tau_pay_hat"][1:], 3.25, rtol=1e-6)
+
+
 # ---- regression of the fast scenarios ---------------------------------------------------
 
 
@@ -98,7 +139,8 @@ def test_chirp_bandwidth_of_a_first_order_lag(wc: float) -> None:
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
     root = tmp_path_factory.mktemp("scenarios")
     names = ["thesis.gslqr_robustness_m0", "thesis.human_payload_modified",
-             "thesis.sensorless_torque"]
+             "thesis.sensorless_torque", "thesis.admittance_constant", "thesis.lqri_robustness_m0",
+             "thesis.gslqr_chirp_m0"]
     return {n: run_scenario(n, root / n) for n in names}
 
 
@@ -109,6 +151,37 @@ def test_gslqr_robustness_m0_tracks_like_the_thesis(runs: dict[str, dict]) -> No
     m = runs["thesis.gslqr_robustness_m0"]["metrics"]
     assert m["faults"] == 0
     assert 0.0015 < m["mae_rad"] < 2 * 0.090
+
+
+def test_admittance_constant_runs_without_fault_and_tracks(runs: dict[str, dict]) -> None:
+    """Section 5.1.3, M = 4 kg, Eq. 5.10 admittance, started hanging at rest (the start in
+    static equilibrium with the estimator at 0 latched the speed fault at 26 ms): no fault,
+    the reference tracked within Table 2.1 (0.05 rad), and the user's share of the payload
+    torque tau_act/tau_pay between 0.3 and 0.9 on average (desired 0.5; the low level lags the
+    reference at the top of the motion, so the user carries more; bound: the advantage must stay
+    a share, neither the exoskeleton nor the user carrying it all)."""
+    m = runs["thesis.admittance_constant"]["metrics"]
+    assert m["faults"] == 0
+    assert m["mae_rad"] < 0.05
+    assert 0.3 < 0.5 - m["advantage_error_mean"] < 0.9
+
+
+def test_lqri_robustness_m0_matches_table_4_1(runs: dict[str, dict]) -> None:
+    """Section 4.2, Table 4.1: the LQRI cannot reject the 1 N m disturbance, MAE 0.2268 rad at
+    M = 0. Our reference is assumed (the thesis does not give its own), so agreement within
+    a factor 1.5 is the claim, and the thesis' conclusion (far above Table 2.1's 0.05 rad)."""
+    m = runs["thesis.lqri_robustness_m0"]["metrics"]
+    assert m["faults"] == 0
+    assert 0.2268 / 1.5 < m["mae_rad"] < 0.2268 * 1.5
+    assert m["mae_rad"] > 2 * 0.05
+
+
+def test_gslqr_chirp_m0_meets_the_bandwidth_requirement(runs: dict[str, dict]) -> None:
+    """Section 4.3 with the amplitude the motor speed limit allows (0.4 rad): no fault and a
+    -3 dB bandwidth above Table 2.1's 2 pi rad/s, below the chirp's end (12.57 rad/s)."""
+    m = runs["thesis.gslqr_chirp_m0"]["metrics"]
+    assert m["faults"] == 0
+    assert 2 * np.pi < m["bandwidth_rad_s"] < 12.57
 
 
 def test_human_payload_advantage_is_the_desired_one_on_average(runs: dict[str, dict]) -> None:
