@@ -260,3 +260,32 @@ def test_unchanged_controller_output_needs_no_restart(fmus: dict) -> None:
     assert fast.stats["solver_restarts"] == 0 and fast.stats["event_iterations"] == 1
     assert plain.stats["solver_restarts"] >= 2 * (plain.stats["cs_steps"] - 1)
     assert fast.stats["rhs_evaluations"] < plain.stats["rhs_evaluations"] / 3
+
+
+def test_payload_change_of_the_exoskeleton_plant() -> None:
+    """thesis.admittance_adaptive's event: M_payload (tunable) 4 kg -> 2 kg at 20 s; on a
+    short run of the plant alone the payload gravity torque follows
+    tau_pay = (M l_M + m_p l_p) g sin(theta_p) (section 3.2) with M switching at exactly t."""
+    from orchestrator.scenario import load_scenario
+    from orchestrator.system import Ref
+
+    sc = load_scenario("thesis.admittance_adaptive")
+    system = build_system(sc.system_raw)
+    assert system.events == [(20.0, Ref("plant", "M_payload"), 2.0)]
+    ts = 0.1234
+    sysd = {
+        "system": {"stop": 0.3, "output_interval": 1e-3, "rtol": 1e-8, "atol": 1e-10},
+        "fmus": {"plant": {"model": "ExoskeletonPlant",
+                           "parameters": {"M_payload": 4.0, "theta_p": 0.5, "init_mode": 0}}},
+        "events": [{"time": ts, "set": "plant.M_payload", "value": 2.0}],
+        "record": {"variables": ["plant.theta_p", "plant.tau_pay", "plant.M_payload"]},
+    }
+    res = simulate(build_system(sysd))
+    t = res.time
+    mass = np.where(t < ts, 4.0, 2.0)
+    l_m, m_p, l_p, g = 0.185, 0.07493, 0.2, 9.82           # Table 3.4 (manifest starts)
+    np.testing.assert_array_equal(res["plant.M_payload"], mass)
+    np.testing.assert_allclose(res["plant.tau_pay"],
+                               (mass * l_m + m_p * l_p) * g * np.sin(res["plant.theta_p"]),
+                               rtol=1e-12, atol=1e-12)
+    assert np.ptp(res["plant.theta_p"]) > 1e-3               # the link moved

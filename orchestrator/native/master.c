@@ -824,6 +824,7 @@ static int apply_param_events(Master *m, double t, double eps, int kind)
         }
         e->done = 1;
         m->n_param_events_done++;
+        m->jac_valid = 0;             /* the model changed: no Jacobian from before */
     }
     return 0;
 }
