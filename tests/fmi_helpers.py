@@ -22,10 +22,45 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
+from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
 
 from orchestrator.paths import fmu_path
+
+# FMI 2.0 logging.  FMPy's native proxy (which formats the C varargs) keeps ONE Python target
+# for the whole process, re-pointed by every addLoggerProxy call, so a target that is freed
+# later (e.g. with the instance that registered it) crashes the next FMU that logs through
+# any proxy.  The one target here lives as long as the process and dispatches each message
+# to the sink registered for its componentEnvironment; messages of other instances (FMPy's
+# default callbacks) are printed as FMPy does.
+_SINKS: dict[int, list[str]] = {}
+_KEEP: list[fmi2CallbackFunctions] = []   # an FMU may keep the pointer to its callbacks
+
+
+def _dispatch2(env: Any, inst: bytes, status: int, cat: bytes, msg: bytes) -> None:
+    text = msg.decode("utf-8", "replace")
+    sink = _SINKS.get(int(env or 0))
+    if sink is None:
+        print(f"[{status}] {text}")
+    else:
+        sink.append(text)
+
+
+_LOGGER2 = fmi2CallbackLoggerTYPE(_dispatch2)
+
+
+def fmi2_callbacks(sink: list[str]) -> fmi2CallbackFunctions:
+    """FMI 2.0 callbacks whose logger appends every message to ``sink``."""
+    key = len(_KEEP) + 1
+    cb = fmi2CallbackFunctions()
+    cb.logger = _LOGGER2
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb.componentEnvironment = key
+    addLoggerProxy(byref(cb))   # the process-wide target becomes _LOGGER2 (never freed)
+    _SINKS[key] = sink
+    _KEEP.append(cb)
+    return cb
 
 
 class Instance:
@@ -46,22 +81,13 @@ class Instance:
                 "modelIdentifier": ident, "instanceName": name}
         self.messages: list[str] = []   # everything the FMU passed to its logger
         if fmi_version == "2":
-            def log2(env: Any, inst: bytes, status: int, cat: bytes, msg: bytes) -> None:
-                self.messages.append(msg.decode("utf-8", "replace"))
-
-            cb = fmi2CallbackFunctions()
-            cb.logger = fmi2CallbackLoggerTYPE(log2)
-            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            addLoggerProxy(byref(cb))   # formats the C varargs before calling log2
-            self._callbacks = cb
             self.fmu = (FMU2Model if kind == "ME" else FMU2Slave)(**args)
-            self.fmu.instantiate(loggingOn=False, callbacks=cb)
+            self.fmu.instantiate(loggingOn=False, callbacks=fmi2_callbacks(self.messages))
         else:
             def log3(env: Any, status: int, cat: bytes, msg: bytes) -> None:
                 self.messages.append(msg.decode("utf-8", "replace"))
 
-            self._log3 = fmi3LogMessageCallback(log3)
+            # FMI 3.0 has no process-wide slot: FMPy keeps the callback on the FMU object
             self.fmu = (FMU3Model if kind == "ME" else FMU3Slave)(**args)
             self.fmu.instantiate(loggingOn=False, logMessage=log3)
 

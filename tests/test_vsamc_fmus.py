@@ -22,25 +22,20 @@ import math
 import shutil
 import tomllib
 from collections.abc import Callable, Iterator
-from ctypes import byref
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
 )
 from fmpy.fmi3 import FMU3Slave
-from fmpy.logging import addLoggerProxy
 from fmpy.validation import validate_fmu
 from scipy.optimize import brentq
+
+from tests.fmi_helpers import fmi2_callbacks
 
 REPO = Path(__file__).resolve().parent.parent
 FMU_DIR = REPO / "build" / "fmus"
@@ -110,31 +105,6 @@ def fmu(name: str, version: str) -> str:
     return str(FMU_DIR / f"fmi{version}" / f"{name}.fmu")
 
 
-# FMI 2.0 logger.  FMPy's native logger proxy (which formats the C varargs) keeps ONE target in
-# a process-wide slot, re-pointed by every addLoggerProxy call; a callback object that has been
-# freed since (another test's instance) would crash the next FMU that logs.  These callbacks live
-# as long as the module and are re-registered before each instantiation.
-_LOG2: list[str] = []
-
-
-def _log2(env: Any, inst: bytes, status: int, cat: bytes, msg: bytes) -> None:
-    _LOG2.append(msg.decode("utf-8", "replace"))
-
-
-_LOG2_C = fmi2CallbackLoggerTYPE(_log2)
-_CALLBACKS2: list[fmi2CallbackFunctions] = []   # kept: an FMU may hold the pointer
-
-
-def _callbacks2() -> fmi2CallbackFunctions:
-    cb = fmi2CallbackFunctions()
-    cb.logger = _LOG2_C
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    addLoggerProxy(byref(cb))     # the slot -> _LOG2_C, cb.logger -> the proxy
-    _CALLBACKS2.append(cb)
-    return cb
-
-
 class Slave:
     """A Co-Simulation instance through FMPy's low-level classes, with batched Real access."""
 
@@ -149,10 +119,8 @@ class Slave:
         args = {"guid": self.md.guid, "unzipDirectory": self.dir, "instanceName": name,
                 "modelIdentifier": self.md.coSimulation.modelIdentifier}
         if version == "2":
-            _LOG2.clear()
-            self.messages = _LOG2
             self.fmu = FMU2Slave(**args)
-            self.fmu.instantiate(loggingOn=False, callbacks=_callbacks2())
+            self.fmu.instantiate(loggingOn=False, callbacks=fmi2_callbacks(self.messages))
             self.fmu.fmiCallLogger = None
             self._set_r, self._get_r = self.fmu.setReal, self.fmu.getReal
             self._set_i, self._get_i = self.fmu.setInteger, self.fmu.getInteger
