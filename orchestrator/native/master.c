@@ -44,6 +44,11 @@
  *    evaluations; the first accepted step of the previous segment as the start was tried
  *    too: it is small, the step-size growth limit keeps the whole segment small, twice the
  *    steps).
+ * Tried and left out: not restarting CVODE at a changed sample (its error control then cuts
+ * the steps: 8.5 steps per 1 ms sample instead of 4.3 on thesis.admittance_constant), and
+ * ARKODE's ESDIRK 3(2) (ARK324L2SA, one-step, so nothing to rebuild after a restart; with the
+ * same Jacobian reuse): 1.6 steps per sample but 18-19 RHS evaluations (Newton on three
+ * implicit stages), no faster than the BDF path here (22-27x vs 27-31x CPU time).
  *
  * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
  * input port writes slot + signal table + noise table to an FMU input.  The continuous
