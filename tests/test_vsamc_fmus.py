@@ -51,6 +51,7 @@ def _starts(path: Path) -> dict[str, float]:
 
 # the joint's parameters, read from its manifest and the shared shape file (one source of truth)
 JOINT = _starts(REPO / "fmus/models/MagneticVSAJoint/manifest.toml")
+JOINT.update(_starts(REPO / "fmus/physics/vsamc_joint_parameters.toml"))
 JOINT.update(_starts(REPO / "fmus/physics/vsm_magnetic_shape.toml"))
 NP, TMAX_A, GAP_A = JOINT["mag_n_poles"], JOINT["mag_tau_max_a"], JOINT["mag_gap_A"]
 DMAX, RS = JOINT["delta_max"], JOINT["r_sigma"]
