@@ -1,0 +1,145 @@
+"""Thesis chapter 7 (sections 7.1-7.3) and the VSA-MC paper's simulations (Figs. 15-22) as
+scenarios: each run through the native master, checked against bounds re-derived here from the
+seeds' equations (Eq. 7.1 with Table 3.4, Eq. 7.2, the paper's Eqs. 13-38 setup) and against the
+seed's values where the physics of our model has to reproduce them. The scenario files state
+where and why our numbers differ from the thesis' measured ones; these tests do not assert the
+thesis' measured numbers where the files explain a legitimate difference."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from orchestrator.scenario import load_scenario, run_scenario
+
+G = 9.82          # Table 3.4
+L_P, L_M = 0.2, 0.185
+M_ACT_CUFF = 0.1782              # the scenarios' m_p: Eq. 7.1 (m_act + m_cuff) g l_p = 0.35 N m
+
+CH7 = ["thesis.payload_estimation_m0", "thesis.payload_estimation_m1_1",
+       "thesis.robot_compensation", "thesis.low_impedance", "thesis.assistive"]
+
+
+def _series(doc: dict, run: str = "main") -> dict[str, np.ndarray]:
+    table = pq.read_table(Path(doc["out"]) / f"{run}.parquet").to_pydict()
+    return {k: np.asarray(v, dtype=float) for k, v in table.items()}
+
+
+@pytest.fixture(scope="module")
+def ch7(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
+    root = tmp_path_factory.mktemp("ch7")
+    return {n: run_scenario(n, root / n) for n in CH7}
+
+
+def test_ch7_scenarios_are_fast_and_carry_seed_and_requirement() -> None:
+    """Every chapter-7 metric with a seed value keeps it beside ours; the Table 7.2
+    requirements are the printed ones."""
+    req = {"thesis.robot_compensation": ("tau_act_error_nm", 0.25, 0.24),
+           "thesis.low_impedance": ("tau_vsm_mae_nm", 0.3, 0.21),
+           "thesis.assistive": ("advantage_error_percent", 10.0, 27.4)}
+    for name in CH7:
+        sc = load_scenario(name)
+        assert sc.fast, name
+        if name in req:
+            key, value, seed = req[name]
+            spec = next(m for m in sc.metrics if m.key == key)
+            assert spec.requirement is not None and spec.requirement["value"] == value
+            assert spec.seed == seed
+
+
+@pytest.mark.parametrize("tag,mass", [("m0", 0.0), ("m1_1", 1.1)])
+def test_payload_estimation_plant_payload_is_eq_7_1(ch7: dict[str, dict], tag: str,
+                                                    mass: float) -> None:
+    """The plant's payload torque is (m_act + m_cuff) g l_p sin + M g l_M sin (Eq. 7.1 with
+    Table 3.4's l_M): its amplitude, re-derived here, is 0.35 N m and 2.348 N m. The estimate
+    (Eq. 4.20) is a gravity amplitude: finite, non-negative, within the 0..20 N m range of the
+    estimator, and no fault is latched."""
+    doc = ch7[f"thesis.payload_estimation_{tag}"]
+    s = _series(doc)
+    sin = np.sin(s["plant.theta_p"])
+    sel = sin > 0.3
+    assert sel.sum() > 1000                       # the voluntary torque lifts the arm
+    amp = s["plant.tau_pay"][sel] / sin[sel]
+    expect = (M_ACT_CUFF * L_P + mass * L_M) * G
+    assert np.allclose(amp, expect, rtol=1e-9)
+    assert abs(M_ACT_CUFF * G * L_P - 0.35) < 1e-3 * 0.35   # 4 significant figures
+    m = doc["metrics"]
+    assert m["faults"] == 0
+    assert 0.0 <= m["tau_pay_hat_mean"] <= 20.0
+
+
+def test_payload_estimate_errs_by_the_users_share(ch7: dict[str, dict]) -> None:
+    """Eq. 4.20 reads tau_vsm as payload. With the user pushing through the cuff the link
+    balance (Eq. 3.14, quasi-static) is tau_vsm = tau_pay - tau_act: the estimate falls short of
+    the payload by tau_act/sin theta_p. Checked: at M = 1.1 kg the estimate is below the actual
+    2.348 N m (the thesis' sign, Fig. 7.1), and the heavier payload gives the larger estimate."""
+    m0 = ch7["thesis.payload_estimation_m0"]["metrics"]
+    m1 = ch7["thesis.payload_estimation_m1_1"]["metrics"]
+    assert m1["estimate_error_rel"] < 0.0
+    assert m1["tau_pay_hat_mean"] > m0["tau_pay_hat_mean"]
+    s = _series(ch7["thesis.payload_estimation_m1_1"])
+    sel = (s["time"] > 5.0) & (np.sin(s["plant.theta_p"]) > 0.5)
+    short = (s["plant.tau_pay"] - s["plant.tau_vsm"])[sel]
+    # the user's share of the payload is what the VSM does not carry: positive on average
+    assert np.mean(short) > 0.0
+    assert np.mean(np.abs(short - s["arm.tau_act"][sel])) < 0.5 * np.mean(np.abs(short))
+
+
+def test_robot_compensation_is_below_the_uncompensated_difference(ch7: dict[str, dict]) -> None:
+    """Without any compensation the two runs' interaction torques would differ by the added
+    payload torque M g l_M sin theta_p (Eq. 3.14, quasi-static). The compensation must do
+    better than that bound re-derived from the recorded angle; the user carries less than all of
+    the 1.1 kg payload (Fig. 7.4: tau_act below tau_pay); no fault in either run."""
+    doc = ch7["thesis.robot_compensation"]
+    m = doc["metrics"]
+    assert m["faults_m0"] == 0 and m["faults_m1_1"] == 0
+    s0, s1 = _series(doc, "m0"), _series(doc, "m1_1")
+    sel = s1["time"] <= 20.0
+    uncompensated = np.mean(1.1 * G * L_M * np.abs(np.sin(s1["plant.theta_p"][sel])))
+    assert m["tau_act_error_nm"] < 0.5 * uncompensated
+    assert 0.0 < m["tau_act_m1_1_over_tau_pay"] < 1.0
+    direct = np.mean(np.abs(s0["arm.tau_act"][sel] - s1["arm.tau_act"][sel]))
+    assert math.isclose(direct, m["tau_act_error_nm"], rel_tol=1e-12)
+
+
+def test_low_impedance_user_feels_part_of_the_payload(ch7: dict[str, dict]) -> None:
+    """Advantage 0: the user should feel tau_pay. Physical bounds: the felt fraction lies in
+    (0, 1.2] (the VSM cannot push the user beyond the payload on average with k_0 = 0) and the
+    mean |tau_vsm| is below the mean payload torque (the VSM never carries more than all of
+    it on average); no fault."""
+    doc = ch7["thesis.low_impedance"]
+    m = doc["metrics"]
+    s = _series(doc)
+    assert m["faults"] == 0
+    assert 0.0 < m["felt_fraction"] <= 1.2
+    sel = s["time"] >= 5.0
+    assert m["tau_vsm_mae_nm"] < np.mean(np.abs(s["plant.tau_pay"][sel]))
+
+
+def test_assistive_advantage_from_eq_7_2(ch7: dict[str, dict]) -> None:
+    """Eq. 7.2 re-derived from the recorded series: e = k_0 - tau_vsm/tau_pay, tau_pay the
+    arm model's elbow gravity torque; its mean equals the metric, the percentage is
+    100 |mean e| / k_0, and the effective advantage k_0 - e lies in (0, 1.2) (the exoskeleton
+    assists, not more than the whole forearm plus a small overshoot); no fault."""
+    doc = ch7["thesis.assistive"]
+    m = doc["metrics"]
+    s = _series(doc)
+    sel = (s["time"] >= 5.0) & (s["arm.tau_grav_elbow"] > 0.5)
+    e = 0.73 - s["plant.tau_vsm"][sel] / s["arm.tau_grav_elbow"][sel]
+    assert math.isclose(float(np.mean(e)), m["advantage_error_mean"], rel_tol=1e-9)
+    assert math.isclose(100.0 * abs(float(np.mean(e))) / 0.73, m["advantage_error_percent"],
+                        rel_tol=1e-5)
+    assert 0.0 < 0.73 - m["advantage_error_mean"] < 1.2
+    assert m["faults"] == 0
+    # the hard-coded payload is the arm model's forearm gravity amplitude (Table 3.5)
+    fa = 0.146 * 1.75
+    amp = 0.016 * 75.0 * 9.81 * 0.43 * fa
+    sin = np.sin(s["plant.theta_p"])
+    big = sin > 0.5
+    assert abs(amp - 1.2934) < 5e-4
+    assert np.allclose(s["arm.tau_grav_elbow"][big] / np.sin(
+        np.interp(s["time"][big], s["time"], s["plant.theta_p"])), amp, rtol=0.1)
