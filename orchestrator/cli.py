@@ -147,12 +147,17 @@ def _telemetry_record(args: argparse.Namespace) -> int:
 def _pil(args: argparse.Namespace) -> int:
     from orchestrator import pil
 
+    out = Path(args.out)
     if args.trace:
         trace = pil.trace_from_results(Path(args.trace))
-    else:
+    elif args.generated:
         trace = pil.generated_trace(args.steps, seed=args.seed)
-    modes = [pil.MODES.index(m) for m in args.modes] if args.modes else range(len(pil.MODES))
-    out = Path(args.out)
+    else:  # record one: a short co-simulation of a scenario's plant + controller
+        trace = pil.recorded_trace(out, args.scenario, args.steps)
+    modes = None
+    if args.modes:
+        arm = pil.ArmTarget(Path(args.elf))
+        modes = [pil.mode_number(arm, m) for m in args.modes]
     metrics = pil.run(Path(args.elf), trace, modes, out=out, cost_every=args.cost_every)
     for key in sorted(metrics):
         if key.startswith(("cpu_share_1khz_", "max_abs_diff_")):
@@ -257,10 +262,15 @@ def make_parser() -> argparse.ArgumentParser:
 
     pil_p = sub.add_parser("pil", help="processor in the loop: firmware ELF in an emulated Cortex-M3")
     pil_p.add_argument("--elf", default=str(BUILD_DIR / "firmware" / "exo_due.elf"))
-    pil_p.add_argument("--trace", help="simulation result (Parquet/CSV) with the raw sensor outputs")
-    pil_p.add_argument("--steps", type=int, default=1000, help="steps of the generated trace")
+    pil_p.add_argument("--trace", help="simulation result (Parquet/CSV) with the raw sensor outputs "
+                       "(default: record one from a co-simulation of --scenario)")
+    pil_p.add_argument("--scenario", default="thesis.gslqr_robustness_m0",
+                       help="scenario whose plant + controller system records the trace")
+    pil_p.add_argument("--generated", action="store_true",
+                       help="a generated trace (--steps, --seed) instead of a co-simulation")
+    pil_p.add_argument("--steps", type=int, default=1000, help="samples of the recorded or generated trace")
     pil_p.add_argument("--seed", type=int, default=0)
-    pil_p.add_argument("--modes", nargs="*", help="controller modes (default: all)")
+    pil_p.add_argument("--modes", nargs="*", help="modes by preset name (gslqr_constant ... position; default: all)")
     pil_p.add_argument("--cost-every", type=int, default=10, help="count the cost of every n-th step")
     pil_p.add_argument("--out", default=str(BUILD_DIR / "pil"), help="output directory")
     pil_p.set_defaults(func=_pil)

@@ -61,20 +61,14 @@ def test_pil_matches_host_build_and_reports_budget(arm, tmp_path):
 
     host = pil.HostTarget()
     trace = pil.generated_trace(120, seed=3)
-    for mode in (pil.MODES.index("gslqr_constant"), pil.MODES.index("lqri"),
-                 pil.MODES.index("ekf")):
-        r = pil.run_mode(arm, host, mode, trace, isr_steps=2, cost_every=40)
+    for name in ("gslqr_constant", "lqri", "ekf"):
+        r = pil.run_mode(arm, host, pil.mode_number(arm, name), trace, isr_steps=2,
+                         cost_every=40, fmu=False)
         s = r.summary()
-        name = pil.MODES[mode]
-        # the HAL outputs the board writes agree; floats agree to libm differences
-        # (newlib's sinf/cosf against glibc's, used by the payload estimate and the EKF)
-        assert r.max_abs_diff_by_output["enable"] == 0
-        assert r.max_abs_diff_by_output["dir"] == 0
-        assert r.max_abs_diff_by_output["duty"] <= 1
-        for out in ("theta_p", "theta_m_n", "tau_vsm", "k_vsm"):
-            assert r.max_abs_diff_by_output[out] <= 1e-5, (name, out)
-        if name != "ekf":
-            assert r.max_abs_diff <= 1e-6, (name, r.max_abs_diff_by_output)
+        assert r.mode == name
+        # bit for bit: no libm in the step (sin/cos are firmware/control/fastmath.c), float
+        # arithmetic without contraction on both sides (-ffp-contract=off on the host)
+        assert r.host_max_abs_diff == 0 and r.host_mismatched_steps == 0, (name, r.host_by_output)
         assert 0 < s[f"cpu_share_1khz_{name}"] < 5
         # the ISR contains a control step; compared with the mean step, because the largest
         # step is the first after init (all four gain polynomials; the firmware evaluates one
@@ -85,6 +79,9 @@ def test_pil_matches_host_build_and_reports_budget(arm, tmp_path):
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m) == set(doc["metrics"])
     assert "cpu_share_1khz_gslqr_constant" in m and "max_abs_diff_gslqr_constant" in m
+    assert doc["config"]["details"]["gslqr_constant"]["fmu"] == "GsLqrConstant"
+    with pytest.raises(ValueError, match="firmware mode 99"):
+        pil.run(fb.FIRMWARE_OUT / "exo_due.elf", pil.generated_trace(3), modes=[99])
 
 
 def test_per_function_profile_adds_up_to_the_step_cost(arm):
@@ -98,7 +95,8 @@ def test_per_function_profile_adds_up_to_the_step_cost(arm):
     assert arm.function_at(pil.SCRATCH) == "?"
     trace = pil.generated_trace(6, seed=1)
     for mode in ("gslqr_constant", "ekf"):
-        r = pil.run_mode(arm, host, pil.MODES.index(mode), trace, isr_steps=2, cost_every=3)
+        r = pil.run_mode(arm, host, pil.mode_number(arm, mode), trace, isr_steps=2, cost_every=3,
+                         fmu=False)
         assert sum(v[0] for v in r.step_profile.values()) == sum(c.cycles for c in r.step_cost)
         assert sum(v[1] for v in r.step_profile.values()) == sum(c.instructions for c in r.step_cost)
         assert sum(v[0] for v in r.isr_profile.values()) == sum(c.cycles for c in r.isr_cost)
@@ -109,3 +107,96 @@ def test_per_function_profile_adds_up_to_the_step_cost(arm):
         assert len(rows) == 5 and rows[0]["isr_cycles"] >= rows[-1]["isr_cycles"]
         text = pil.format_profile({mode: {"profile": rows}})
         assert rows[0]["function"][:32] in text
+
+
+# ---- the controller FMUs on a trace recorded from a co-simulation -----------------------------
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    from orchestrator import pil
+
+    path = pil.record_trace(tmp_path_factory.mktemp("pil_trace"), steps=300)
+    return pil.trace_from_results(path)
+
+
+def test_mode_table_is_read_from_the_firmware_and_the_fmus(arm):
+    """Every firmware mode runs one distinct library preset, and the FMU named for it runs
+    the same preset: checked against the built FMU's own modelDescription (its constant
+    'configuration'), and its parameter starts against the values the firmware's
+    due_control_init writes back (M_a, B_a, G_a, advantage in float)."""
+    import numpy as np
+    from fmpy import read_model_description
+
+    from orchestrator import pil
+    from orchestrator.paths import fmu_path
+
+    table = pil.mode_table(arm)
+    assert len(table) == arm.call("due_control_mode_count", measure=False)[0] == 8
+    assert len({i.preset for i in table}) == len(table)
+    for info in table:
+        assert info.fmu is not None, info
+        md = read_model_description(str(fmu_path(info.fmu)))
+        v = {x.name: x for x in md.modelVariables}
+        assert int(v["configuration"].start) == info.preset, info
+        back = arm.init_mode(info.mode, 1e-3)
+        for fmu_name, field in (("M_a", "m_a"), ("B_a", "b_a"), ("G_a", "g_a"),
+                                ("advantage", "advantage")):
+            assert np.float32(float(v[fmu_name].start)) == np.float32(getattr(back, field)), \
+                (info, fmu_name)
+    with pytest.raises(ValueError, match="no firmware mode runs preset 'nonsense'"):
+        pil.mode_number(arm, "nonsense")
+
+
+def test_arm_step_equals_the_controller_fmu_on_a_recorded_trace(arm, recorded):
+    """The emulated ARM step and the controller FMU (FMPy, doStep(Ts) per sample) fed the raw
+    counts a co-simulation recorded: every shared output (duty, dir, enable, current command,
+    reference, filtered angles and speeds, VSM torque and stiffness, payload estimate, faults)
+    is bit-identical at every sample, in GS-LQR (gain schedule), LQRI and EKF (fastmath
+    sin/cos) modes.  The comparison sees a difference when there is one: the firmware as
+    flashed evaluates one gain polynomial per sample (DUE_GAIN_UPDATE_EVERY 4), so its current
+    command departs from the FMU's (which evaluates all four every sample) in the GS-LQR modes
+    and not in LQRI, which has constant gains."""
+    import numpy as np
+
+    from orchestrator import pil
+
+    assert recorded.interval == pytest.approx(1e-3, rel=1e-9)
+    assert len(recorded) == 300
+    # a trace that moves: the load cell and the motor encoder change over the 0.3 s
+    assert np.ptp(recorded.loadcell_raw) > 1000 and np.ptp(recorded.motor_counts) > 100
+    host = pil.HostTarget()
+    for name, fmu in (("gslqr_constant", "GsLqrConstant"), ("lqri", "Lqri"),
+                      ("ekf", "GsLqrEkf")):
+        r = pil.run_mode(arm, host, pil.mode_number(arm, name), recorded, isr_steps=0,
+                         cost_every=0)
+        assert r.fmu == fmu
+        assert set(r.max_abs_diff_by_output) == set(pil.OUTPUTS)
+        assert r.max_abs_diff == 0 and r.mismatched_steps == 0, (name, r.max_abs_diff_by_output)
+        assert r.host_max_abs_diff == 0, (name, r.host_by_output)
+        assert r.fmu_start_differs == {}
+        assert r.fmu_params["Ts"] == np.float32(1e-3)
+        flashed = r.flashed_vs_fmu_by_output
+        if name == "lqri":
+            assert max(flashed.values()) == 0, flashed
+        else:
+            assert flashed["i_cmd"] > 1e-3, (name, flashed)
+        s = r.summary()
+        assert s[f"max_abs_diff_{name}"] == 0
+        assert f"cpu_share_1khz_{name}" not in s  # nothing costed
+
+
+def test_recorded_trace_errors(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from orchestrator import pil
+
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        pil.record_trace(tmp_path, steps=1)
+    pq.write_table(pa.table({"time": [0.0, 1e-3], "plant.arm_encoder_raw": [1.0, 2.0],
+                             "plant.motor_encoder_raw": [0.0, 0.5],
+                             "plant.loadcell_raw": [0.0, 0.0]}), tmp_path / "bad.parquet")
+    with pytest.raises(ValueError, match="motor_encoder_raw.*row 1 is 0.5"):
+        pil.trace_from_results(tmp_path / "bad.parquet")
+    pq.write_table(pa.table({"time": [0.0], "plant.arm_encoder_raw": [1.0]}), tmp_path / "few.parquet")
+    with pytest.raises(ValueError, match="no column 'motor_encoder_raw'"):
+        pil.trace_from_results(tmp_path / "few.parquet")
