@@ -143,3 +143,111 @@ def test_assistive_advantage_from_eq_7_2(ch7: dict[str, dict]) -> None:
     assert abs(amp - 1.2934) < 5e-4
     assert np.allclose(s["arm.tau_grav_elbow"][big] / np.sin(
         np.interp(s["time"][big], s["time"], s["plant.theta_p"])), amp, rtol=0.1)
+
+
+# ---- VSA-MC paper, Figs. 15-22 -----------------------------------------------------------
+
+Q_STEP = math.pi / 18
+VSAMC = ["vsamc.step_airgap", "vsamc.trajectory", "vsamc.stiffness_tracking",
+         "vsamc.external_load_esp", "vsamc.impedance_trajectory",
+         "vsamc.external_load_impedance", "vsamc.virtual_stiffness", "vsamc.inertia_robustness"]
+LEVELS = ["s0", "s25", "s50", "s75", "s100"]
+
+
+@pytest.fixture(scope="module")
+def vs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
+    root = tmp_path_factory.mktemp("vsamc")
+    return {n: run_scenario(n, root / n) for n in VSAMC}
+
+
+def test_step_airgap_no_overshoot_and_softer_is_slower(vs: dict[str, dict]) -> None:
+    """Fig. 15 text: stable, zero overshoot for the whole stiffness range, the transient rate
+    set by the mechanical stiffness. Bounds: overshoot below 1 % of pi/18 and the final error
+    below 1e-4 rad for all seven presets, no slip; the 90 % rise time grows from the stiffest
+    (S = 0) to the softest (S = 100) gap."""
+    doc = vs["vsamc.step_airgap"]
+    m = doc["metrics"]
+    for r in [*LEVELS, "min_to_max", "max_to_min"]:
+        assert m[f"{r}_overshoot_rad"] < 0.01 * Q_STEP, r
+        assert m[f"{r}_final_error_rad"] < 1e-4, r
+        assert m[f"{r}_slips"] == 0, r
+    t90 = []
+    for r in LEVELS:
+        s = _series(doc, r)
+        t90.append(float(s["time"][np.argmax(s["joint.q"] >= 0.9 * Q_STEP)]))
+    assert t90[0] < t90[-1]
+    assert m["kp_paper_max_phi_equiv"] < 1.0      # 100 % = push-through
+
+
+def test_trajectory_task_is_the_quintic_and_error_grows_with_compliance(vs: dict[str, dict]
+                                                                         ) -> None:
+    """The recorded task is 10 s^3 - 15 s^4 + 6 s^5 of pi/18 (s = (t - 0.05)/1 s, re-derived);
+    ESP tracking error (Fig. 16) below 1 % of pi/18 and growing from S = 0 to S = 100, ES-pi
+    (Fig. 19) below 2 %; no overshoot beyond 1 %; no slip."""
+    for name, bound in (("vsamc.trajectory", 0.01), ("vsamc.impedance_trajectory", 0.02)):
+        doc = vs[name]
+        m = doc["metrics"]
+        s = _series(doc, "s0")
+        tau = np.clip((s["time"] - 0.05) / 1.0, 0.0, 1.0)
+        np.testing.assert_allclose(s["ctl.q_d"], Q_STEP * (10 * tau**3 - 15 * tau**4
+                                                            + 6 * tau**5), atol=1e-6)
+        errs = [m[f"{r}_max_tracking_error_rad"] for r in LEVELS]
+        assert max(errs) < bound * Q_STEP, name
+        assert errs == sorted(errs), name
+        for r in [*LEVELS, "min_to_max", "max_to_min"]:
+            assert m[f"{r}_overshoot_rad"] < 0.01 * Q_STEP and m[f"{r}_slips"] == 0
+
+
+def test_stiffness_tracking_lags_more_with_a_slower_pd(vs: dict[str, dict]) -> None:
+    """Fig. 17: a larger actuator time constant T tracks the stiffness task more slowly: the
+    mean stiffness error grows with T (0.02, 0.05, 0.2 s) and stays below the task's own
+    swing of 800 N m/rad; the position task is unaffected (error below 1 % of pi/18)."""
+    m = vs["vsamc.stiffness_tracking"]["metrics"]
+    e = [m[f"{r}_stiffness_error_mae"] for r in ("t0_02", "t0_05", "t0_2")]
+    assert e == sorted(e) and e[-1] < 800.0
+    for r in ("t0_02", "t0_05", "t0_2"):
+        assert m[f"{r}_max_tracking_error_rad"] < 0.01 * Q_STEP and m[f"{r}_slips"] == 0
+
+
+def test_external_load_esp_deflects_more_as_the_coupler_softens(vs: dict[str, dict]) -> None:
+    """Fig. 18: the elastic structure is preserved: under the constant load the deflection grows
+    at every softening stage (down) and shrinks at every stiffening stage (up); the coupler
+    reaches the stiffest preset S(0) = 1000 N m/rad at the end of 'up' (small deflection there:
+    tangent stiffness within 1 % of S(0)); no slip."""
+    m = vs["vsamc.external_load_esp"]["metrics"]
+    down = [m[f"down_q_stage{k}_rad"] for k in (1, 2, 3, 4)]
+    up = [m[f"up_q_stage{k}_rad"] for k in (1, 2, 3, 4)]
+    assert down == sorted(down) and up == sorted(up, reverse=True)
+    assert m["up_stiffness_stage4"] == pytest.approx(1000.0, rel=0.01)
+    assert m["down_slips"] == 0 and m["up_slips"] == 0
+
+
+def test_es_pi_steady_deflection_is_the_closed_form(vs: dict[str, dict]) -> None:
+    """ES-pi at rest under tau_ext (Eqs. 32-38, derivation in tests/test_vsamc_fmus.py):
+    q = tau_ext / K_q (1 + (D_eta K_D + B K_q) / (K_e M)), K_e = S(0) = 150 N m/rad the
+    stiffness task, D_eta = 30, K_D = 20 (the FMU defaults), B = 0.3, M = 0.25. The runs that
+    settle (K_q = 200, 1000, 5000) match to 1 %; K_q = 25000 is the unstable one (slips)."""
+    m = vs["vsamc.virtual_stiffness"]["metrics"]
+    for k in (200, 1000, 5000):
+        expect = 10.0 / k * (1.0 + (30.0 * 20.0 + 0.3 * k) / (150.0 * 0.25))
+        assert m[f"k{k}_q_final_rad"] == pytest.approx(expect, rel=0.01), k
+        assert m[f"k{k}_slips"] == 0
+    assert m["k25000_slips"] > 0
+    e = vs["vsamc.external_load_impedance"]["metrics"]
+    # first stage: K_q = 1000, K_e = S(0) = 1000 -> factor 1 + (600 + 300)/250 = 4.6
+    assert e["down_q_stage1_rad"] == pytest.approx(10.0 / 1000.0 * 4.6, rel=0.01)
+    assert e["down_slips"] == 0 and e["up_slips"] == 0
+
+
+def test_inertia_robustness_nominal_settles_heavier_overshoots_more(vs: dict[str, dict]
+                                                                      ) -> None:
+    """Fig. 22: with the model inertia right (1 M) the step settles without overshoot; larger
+    actual inertias are underdamped (the model inertia sets only the virtual damping, Eqs. 26,
+    27): overshoot grows 1 M < 5 M < 25 M, and 5 M and 25 M settle (error after 3 s < 5 % of
+    the step). The light-link runs that do not settle are stated in the scenario, not asserted."""
+    m = vs["vsamc.inertia_robustness"]["metrics"]
+    assert m["m1_overshoot_rad"] < 1e-3 * Q_STEP and m["m1_final_error_rad"] < 1e-5
+    assert m["m1_overshoot_rad"] < m["m5_overshoot_rad"] < m["m25_overshoot_rad"]
+    for r in ("m5", "m25"):
+        assert m[f"{r}_error_after_3s_rad"] < 0.05 * Q_STEP
+        assert m[f"{r}_slips"] == 0
