@@ -135,7 +135,7 @@ GLUE_FIELDS = ("ts", "input_units", "gain_update_every")
 FMU_PARAMS = {"Ts": "ts", "input_units": "input_units", "gainset_id": "gainset_id",
               "M_a": "M_a", "B_a": "B_a", "G_a": "G_a", "advantage": "advantage",
               "tau_pay_hand": "tau_pay_hand", "tau_pay_init": "tau_pay_init",
-              "lqri_G_p": "lqri_G_p"}
+              "lqri_G_p": "lqri_G_p", "gain_update_every": "gain_update_every"}
 INT_FIELDS = {"input_units", "gainset_id", "gain_update_every"}
 
 
@@ -815,7 +815,7 @@ def _fmu_pass(arm: ArmTarget, info: ModeInfo, xs: list[HalIn], ts: float,
     The FMU's exo_params are its preset with its parameters written over (exo_adapter.c); the
     firmware's are the same preset with GLUE_FIELDS set by due_control_init.  So: initialise
     the firmware mode, give its ``P`` the preset's value of every glue field the FMU has no
-    parameter for (gain_update_every), re-run exo_controller_init(&S, &P) in the emulator, and
+    parameter for (none left since the FMUs have gain_update_every), re-run exo_controller_init(&S, &P) in the emulator, and
     start the FMU with every parameter it shares with exo_params set to the firmware's value."""
     assert info.fmu is not None
     layout = params_layout()

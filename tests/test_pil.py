@@ -151,10 +151,9 @@ def test_arm_step_equals_the_controller_fmu_on_a_recorded_trace(arm, recorded):
     counts a co-simulation recorded: every shared output (duty, dir, enable, current command,
     reference, filtered angles and speeds, VSM torque and stiffness, payload estimate, faults)
     is bit-identical at every sample, in GS-LQR (gain schedule), LQRI and EKF (fastmath
-    sin/cos) modes.  The comparison sees a difference when there is one: the firmware as
-    flashed evaluates one gain polynomial per sample (DUE_GAIN_UPDATE_EVERY 4), so its current
-    command departs from the FMU's (which evaluates all four every sample) in the GS-LQR modes
-    and not in LQRI, which has constant gains."""
+    sin/cos) modes, with the firmware as flashed: it evaluates one gain polynomial per sample
+    (DUE_GAIN_UPDATE_EVERY 4) and the FMU is started with its gain_update_every = 4 (the FMU's
+    own default is the library's 1, every sample)."""
     import numpy as np
 
     from orchestrator import pil
@@ -172,13 +171,11 @@ def test_arm_step_equals_the_controller_fmu_on_a_recorded_trace(arm, recorded):
         assert set(r.max_abs_diff_by_output) == set(pil.OUTPUTS)
         assert r.max_abs_diff == 0 and r.mismatched_steps == 0, (name, r.max_abs_diff_by_output)
         assert r.host_max_abs_diff == 0, (name, r.host_by_output)
-        assert r.fmu_start_differs == {}
+        assert r.fmu_start_differs == {"gain_update_every": [1.0, 4]}
         assert r.fmu_params["Ts"] == np.float32(1e-3)
+        assert r.fmu_params["gain_update_every"] == 4
         flashed = r.flashed_vs_fmu_by_output
-        if name == "lqri":
-            assert max(flashed.values()) == 0, flashed
-        else:
-            assert flashed["i_cmd"] > 1e-3, (name, flashed)
+        assert max(flashed.values()) == 0, (name, flashed)
         s = r.summary()
         assert s[f"max_abs_diff_{name}"] == 0
         assert f"cpu_share_1khz_{name}" not in s  # nothing costed

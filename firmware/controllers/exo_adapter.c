@@ -29,6 +29,7 @@ static int32_t fill_params(const ModelData *m, exo_params *p)
     p->tau_pay_hand = (float)m->r[R_tau_pay_hand];
     p->tau_pay_init = (float)m->r[R_tau_pay_init];
     p->lqri_G_p = (float)m->r[R_lqri_G_p];
+    p->gain_update_every = m->i[I_gain_update_every];
     if (m->i[I_reference] == 1) p->high_level = EXO_HIGH_EXTERNAL; /* theta_ref_ext */
     return 0;
 }
