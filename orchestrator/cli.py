@@ -73,17 +73,9 @@ def _scenario_run(args: argparse.Namespace) -> int:
         raise ValueError("exo scenario run: give scenario names or --all (not both)")
     names = list(scenario_files()) if args.all else args.names
     root = Path(args.out) if args.out else BUILD_DIR / "scenarios"
-    if len(names) == 1 and args.out:      # one scenario: --out is its own directory
-        docs = run_many(names, root.parent, args.set)
-        import shutil
-
-        if root.name != names[0]:
-            src = root.parent / names[0]
-            if root.exists():
-                shutil.rmtree(root)
-            shutil.move(str(src), str(root))
-    else:
-        docs = run_many(names, root, args.set)
+    # one scenario with --out: its results go into that directory itself (nothing else in it
+    # is touched); several: one subdirectory per scenario
+    docs = run_many(names, root, args.set, single_dir=len(names) == 1 and bool(args.out))
     failed = 0
     for name, doc in docs.items():
         if "error" in doc:

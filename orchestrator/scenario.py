@@ -588,9 +588,12 @@ def _json_default(obj: Any) -> Any:
 
 
 def run_many(names: Sequence[str], out_root: Path, overrides: Sequence[str] = (),
-             progress: bool = True) -> dict[str, dict[str, Any]]:
+             progress: bool = True, single_dir: bool = False) -> dict[str, dict[str, Any]]:
     """Run several scenarios into ``out_root/<name>`` with one progress bar over all runs;
-    a scenario that fails is recorded (``{"error": ...}``) and the others still run."""
+    a scenario that fails is recorded (``{"error": ...}``) and the others still run.
+    ``single_dir``: one scenario, written into ``out_root`` itself."""
+    if single_dir and len(names) != 1:
+        raise ValueError("single_dir needs exactly one scenario")
     scenarios = [load_scenario(n, overrides) for n in names]
     bar = None
     if progress:
@@ -602,12 +605,13 @@ def run_many(names: Sequence[str], out_root: Path, overrides: Sequence[str] = ()
         for sc in scenarios:
             if bar is not None:
                 bar.set_postfix_str(sc.name)
+            out = out_root if single_dir else out_root / sc.name
             try:
-                docs[sc.name] = run_scenario(sc, out_root / sc.name, progress=bar)
+                docs[sc.name] = run_scenario(sc, out, progress=bar)
             except (RuntimeError, ValueError, KeyError) as exc:
                 docs[sc.name] = {"error": str(exc)}
-                (out_root / sc.name).mkdir(parents=True, exist_ok=True)
-                (out_root / sc.name / "error.txt").write_text(str(exc) + "\n")
+                out.mkdir(parents=True, exist_ok=True)
+                (out / "error.txt").write_text(str(exc) + "\n")
     finally:
         if bar is not None:
             bar.close()

@@ -6,7 +6,7 @@ A sweep file::
     name = "vsm_variants"
     description = "..."
     system = "../systems/plant_arm.toml"     # a system file (relative to this file), or
-    # scenario = "robot_compensation"        # a scenario (orchestrator.scenarios, when present), or
+    # scenario = "thesis.robot_compensation"  # a scenario (`exo scenario list`), or
     # function = "package.module:callable"   # any callable(params: dict) -> dict of metrics
     sampling = "grid"                         # grid | random | lhs (continuous axes)
     samples = 16                              # random / lhs: number of samples
@@ -254,6 +254,22 @@ def _resolve_function(ref: str) -> Callable[[dict[str, Any]], Mapping[str, float
     return fn
 
 
+def _scenario_run(name: str, params: Mapping[str, Any], ts_out: Path | None
+                  ) -> dict[str, float]:
+    """One ``exo scenario run NAME --set ...`` with ``params`` as FMU.PARAM overrides: the
+    scenario's own metrics (NaN where a metric could not be computed, e.g. after a fault)."""
+    import tempfile
+
+    from orchestrator.scenario import run_scenario
+
+    overrides = [f"{k}={json.dumps(v) if isinstance(v, str) else v}" for k, v in params.items()
+                 if not k.startswith("label.")]
+    with tempfile.TemporaryDirectory(prefix="exo-sweep-") as tmp:
+        out = ts_out if ts_out is not None else Path(tmp)
+        doc = run_scenario(name, out, overrides, plots=False)
+    return {k: (math.nan if v is None else float(v)) for k, v in doc["metrics"].items()}
+
+
 def run_configuration(target: Mapping[str, str], params: dict[str, Any],
                       metrics: Mapping[str, Any] | None = None, ts_out: Path | None = None
                       ) -> dict[str, float]:
@@ -262,16 +278,7 @@ def run_configuration(target: Mapping[str, str], params: dict[str, Any],
     if "system" in target:
         return _system_run(target["system"], params, metrics, ts_out)
     if "scenario" in target:
-        try:
-            scen = importlib.import_module("orchestrator.scenarios")
-        except ModuleNotFoundError as exc:
-            raise SweepError("scenario sweeps need orchestrator/scenarios.py (exo scenario), "
-                             "which does not exist yet") from exc
-        run = getattr(scen, "run_metrics", None)
-        if not callable(run):
-            raise SweepError("orchestrator.scenarios has no run_metrics(name, params, out) "
-                             "function to run one configuration")
-        return dict(run(target["scenario"], params, ts_out))
+        return _scenario_run(target["scenario"], params, ts_out)
     return dict(_resolve_function(target["function"])(dict(params)))
 
 

@@ -216,3 +216,22 @@ def test_set_overrides_reach_the_run(tmp_path: Path) -> None:
                        overrides=["system.stop=3.0", "plant.theta_p=0.6"], plots=False)
     cfg = doc["config"]["runs"]["main"]
     assert cfg["stop"] == 3.0 and cfg["fmus"]["plant"]["parameters"]["theta_p"] == 0.6
+
+
+def test_cli_single_scenario_by_path_keeps_the_file_and_the_out_directory(tmp_path) -> None:
+    """`exo scenario run FILE.toml --out DIR` writes into DIR and touches nothing else: the
+    scenario file stays where it is and what DIR already held is kept."""
+    import shutil
+
+    from orchestrator.cli import main
+    from orchestrator.scenario import scenario_files
+
+    src = tmp_path / "mine.toml"
+    shutil.copy(scenario_files()["thesis.sensorless_torque"], src)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    assert main(["scenario", "run", str(src), "--out", str(out)]) == 0
+    assert src.is_file()
+    assert (out / "notes.txt").read_text() == "keep me"
+    assert (out / "metrics.json").is_file()

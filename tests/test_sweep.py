@@ -232,3 +232,30 @@ def test_shipped_sweep_loads() -> None:
     s = sw.load_sweep(REPO_ROOT / "examples" / "sweeps" / "vsm_variants_plant.toml")
     assert len(s.runs) == 16
     assert json.dumps(s.runs)  # plain data
+    for name in ("robot_compensation", "assistive"):
+        s = sw.load_sweep(REPO_ROOT / "examples" / "sweeps" / f"vsm_variants_{name}.toml")
+        assert s.target == {"scenario": f"thesis.{name}"} and len(s.runs) == 6
+
+
+def test_scenario_sweep_runs_the_scenario_with_the_overrides(tmp_path: Path) -> None:
+    """A sweep over a scenario: each row holds the scenario's own metrics for its
+    parameters, equal to `exo scenario run NAME --set ...` of the same configuration."""
+    from orchestrator.scenario import run_scenario
+
+    body = """
+[sweep]
+name = "sc"
+scenario = "thesis.sensorless_torque"
+[[axes]]
+name = "vsm"
+cases = [{ "label.v" = "poly", "plant.vsm_type" = 1 },
+         { "label.v" = "band N = 4", "plant.vsm_type" = 2, "plant.N_sections" = 4 }]
+"""
+    res = sw.run_sweep(_spec(tmp_path, body), tmp_path / "out", workers=1, progress=False)
+    rows = pq.read_table(Path(res["table"])).to_pydict()
+    assert rows["status"] == ["ok", "ok"]
+    direct = run_scenario("thesis.sensorless_torque", tmp_path / "direct",
+                          ["plant.vsm_type=2", "plant.N_sections=4"], plots=False)["metrics"]
+    i = rows["param.label.v"].index("band N = 4")
+    assert rows["metric.tau_error_nm"][i] == pytest.approx(direct["tau_error_nm"])
+    assert rows["metric.tau_error_nm"][0] != pytest.approx(rows["metric.tau_error_nm"][1])
