@@ -2,11 +2,29 @@
 time-domain co-simulations, batch through :mod:`orchestrator.sweep`, and the agreement of the
 linear and nonlinear verdicts.
 
-Supported scheme: ``exo_payload`` (thesis section 5.1.1).  Each point runs the system
-``examples/systems/exo_gslqr_impedance_arm.toml`` - ExoskeletonPlant (Model Exchange) +
-HumanArm impedance arm (``arm_model = 2``, Eq. 3.34) + the GsLqrConstant controller FMU (the
-firmware C, Ts = 1 ms) - with the point's m_h, b_h, k_h, M_a, B_a, G_a and payload M, released
-from a small link perturbation (theta_p = 0.03 rad, VSM unloaded, no voluntary torque).
+Supported schemes (each a system file of ExoskeletonPlant (Model Exchange) + HumanArm impedance
+arm (``arm_model = 2``, Eq. 3.34) + a controller FMU of the firmware C, Ts = 1 ms, released from
+a small link perturbation: theta_p = 0.03 rad, VSM unloaded, no voluntary torque):
+
+* ``exo_payload`` (section 5.1.1): ``examples/systems/exo_gslqr_impedance_arm.toml``,
+  GsLqrConstant; the point's m_h, b_h, k_h, M_a, B_a, G_a and payload M (plant.M_payload).
+* ``adaptive`` (section 5.1.2): ``examples/systems/exo_gslqr_adaptive_arm.toml``, GsLqrAdaptive;
+  m_h, b_h, k_h, B_a, advantage and M (plant.M_payload, and the estimator's start
+  ctl.tau_pay_init = (M l_M + m_p l_p) g, the true payload torque the linear model schedules
+  and adapts at).  The grid has no M_a / G_a: both the linear model and the FMU compute them,
+  M_a = clamp((1 - advantage) J_p, 0.001, 0.1), G_a = clamp((1 - advantage) tau_pay, 0, 10)
+  (Eqs. 5.7-5.9 as admittance.h implements them).  Same J_p (0.0013, Table 3.4, the C default
+  the linear model reads) and the same clamps; the difference: the FMU's tau_pay is its running
+  estimate (started at the true value), the linear model's the true value.
+* ``human_payload`` (section 5.2.1): ``examples/systems/exo_gslqr_modified_hand_payload_arm.toml``,
+  GsLqrModified; m_h, b_h, k_h, M_a, B_a, G_a, advantage (k_0) and the hand payload M as the
+  controller's ctl.tau_pay_hand = M hand_lever g (Eq. 5.11) and the arm's hand load
+  arm.m_hand_load = M hand_lever / FA (the arm FMU's lever is its forearm FA, Table 3.5, the
+  linear model's hand_lever = 0.185 m, an assumption; with the arm's g = 9.82 of the system file
+  the arm's hand-load stiffness is exactly the linear model's M g hand_lever, Eq. 5.15).  No
+  payload on the exoskeleton; the estimator starts at m_p l_p g (the linear model's scheduling
+  point) and then runs - it also reads the hand load through the cuff, which the linear model
+  does not.
 
 The VSM is the plant's default Eq. 3.10 fit, which the controller's own stiffness estimate
 (Eq. 3.11) also uses, so the loop runs at K_vsm(0) = ``poly_c1`` = 1.596 N m/rad near rest: the
@@ -34,11 +52,23 @@ from typing import Any
 import numpy as np
 
 from orchestrator.paths import REPO_ROOT
-from orchestrator.stability import Engine, StabilityError
+from orchestrator.stability import Engine, StabilityError, _arrays
 
-SYSTEM = REPO_ROOT / "examples" / "systems" / "exo_gslqr_impedance_arm.toml"
-SCHEMES = ("exo_payload",)
-# grid parameter -> system variable (the others of stability.PARAMS do not apply to exo_payload)
+SYSTEMS = {
+    "exo_payload": REPO_ROOT / "examples" / "systems" / "exo_gslqr_impedance_arm.toml",
+    "adaptive": REPO_ROOT / "examples" / "systems" / "exo_gslqr_adaptive_arm.toml",
+    "human_payload": REPO_ROOT / "examples" / "systems" / "exo_gslqr_modified_hand_payload_arm.toml",
+}
+SYSTEM = SYSTEMS["exo_payload"]
+SCHEMES = tuple(SYSTEMS)
+# grid parameters each scheme's co-simulation takes (the others of stability.PARAMS are not
+# parameters of that scheme's loop; M_a / G_a of the adaptive scheme are computed, see above)
+SCHEME_PARAMETERS = {
+    "exo_payload": ("m_h", "b_h", "k_h", "M_a", "B_a", "G_a", "M"),
+    "adaptive": ("m_h", "b_h", "k_h", "B_a", "advantage", "M"),
+    "human_payload": ("m_h", "b_h", "k_h", "M_a", "B_a", "G_a", "advantage", "M", "hand_lever"),
+}
+# grid parameter -> system variable where the map is one to one (exo_payload)
 PARAMETER_MAP = {"m_h": "arm.m_h", "b_h": "arm.b_h", "k_h": "arm.k_h", "M_a": "ctl.M_a",
                  "B_a": "ctl.B_a", "G_a": "ctl.G_a", "M": "plant.M_payload"}
 WINDOW = 0.25      # s, envelope window
@@ -83,21 +113,71 @@ def growth_verdict(t: np.ndarray, theta: np.ndarray, faults: np.ndarray | None =
             "faulted": float(faulted)}
 
 
-def run_point(params: dict[str, Any]) -> dict[str, float]:
+def _start(system: Any, fmu: str, name: str) -> float:
+    """A parameter's value in a loaded system: the system file's override, else the FMU's
+    start value."""
+    inst = system.fmus[fmu]
+    if name in inst.parameters:
+        return float(inst.parameters[name])
+    start = inst.variables[name].start
+    if start is None:
+        raise StabilityError(f"{fmu}.{name} has no start value")
+    return float(start)
+
+
+def system_overrides(scheme: str, params: dict[str, Any], system: Any) -> list[str]:
+    """The ``--set`` overrides that put grid point ``params`` (grid parameter names) into the
+    scheme's system (module docstring); ``system`` is the loaded system file (constants read
+    from it: l_M, m_p, l_p of the plant, FA and g of the arm)."""
+    from orchestrator.stability import DEFAULTS, G
+
+    if scheme not in SYSTEMS:
+        raise StabilityError(f"nonlinear confirmation supports {SCHEMES}, not {scheme!r}")
+    known = SCHEME_PARAMETERS[scheme]
+    for k in params:
+        if k not in known:
+            raise StabilityError(f"nonlinear confirmation ({scheme}): parameter {k!r} has no "
+                                 f"system variable; known: {sorted(known)}")
+    p = {k: float(v) for k, v in params.items()}
+    out: dict[str, float] = {}
+    for k in ("m_h", "b_h", "k_h", "M_a", "B_a", "G_a"):
+        if k in p and k in known:
+            out[PARAMETER_MAP[k]] = p[k]
+    if scheme == "exo_payload":
+        if "M" in p:
+            out["plant.M_payload"] = p["M"]
+        return [f"{k}={v!r}" for k, v in out.items()]
+    if "advantage" in p:
+        out["ctl.advantage"] = p["advantage"]
+    if scheme == "adaptive":
+        M = p.get("M", _start(system, "plant", "M_payload"))
+        out["plant.M_payload"] = M
+        # true payload torque amplitude (M l_M + m_p l_p) g, as PlantLinearisation.tau_pay
+        out["ctl.tau_pay_init"] = (M * _start(system, "plant", "l_M") + _start(system, "plant", "m_p")
+                                   * _start(system, "plant", "l_p")) * G
+    else:  # human_payload
+        M = p.get("M", 0.0)
+        lever = p.get("hand_lever", DEFAULTS["hand_lever"])
+        fa = _start(system, "arm", "fa_length_ratio") * _start(system, "arm", "body_height")
+        g_arm = _start(system, "arm", "g")
+        out["plant.M_payload"] = 0.0
+        out["ctl.tau_pay_hand"] = M * lever * G                   # Eq. 5.11
+        out["arm.m_hand_load"] = M * lever * G / (g_arm * fa)     # arm: m g FA = M g hand_lever
+        out["ctl.tau_pay_init"] = (_start(system, "plant", "m_p") * _start(system, "plant", "l_p")
+                                   * G)
+    return [f"{k}={v!r}" for k, v in out.items()]
+
+
+def run_point(params: dict[str, Any], scheme: str = "exo_payload") -> dict[str, float]:
     """One grid point as a co-simulation (a sweep ``function`` target): ``params`` holds grid
-    parameter names (PARAMETER_MAP) and optionally ``system`` (path) and ``stop`` [s]."""
+    parameter names (SCHEME_PARAMETERS) and optionally ``system`` (path) and ``stop`` [s]."""
     from orchestrator.master import simulate
     from orchestrator.system import load_system
 
-    system = Path(params.get("system", SYSTEM))
-    overrides = []
-    for k, v in params.items():
-        if k in ("system", "stop") or k.startswith("label."):
-            continue
-        if k not in PARAMETER_MAP:
-            raise StabilityError(f"nonlinear confirmation: parameter {k!r} has no system "
-                                 f"variable; known: {sorted(PARAMETER_MAP)}")
-        overrides.append(f"{PARAMETER_MAP[k]}={float(v)!r}")
+    system = Path(params.get("system", SYSTEMS.get(scheme, SYSTEM)))
+    grid_params = {k: v for k, v in params.items()
+                   if k not in ("system", "stop") and not k.startswith("label.")}
+    overrides = system_overrides(scheme, grid_params, load_system(system))
     if "stop" in params:
         overrides.append(f"system.stop={float(params['stop'])!r}")
     res = simulate(load_system(system, overrides))
@@ -105,13 +185,40 @@ def run_point(params: dict[str, Any]) -> dict[str, float]:
     out["theta_p_max_abs"] = float(np.max(np.abs(res["plant.theta_p"])))
     out["tau_pay_hat_final"] = float(res["ctl.tau_pay_hat"][-1])
     out["k_sched_final"] = float(res["ctl.k_sched"][-1])
+    for name in ("M_a_used", "G_a_used"):
+        if f"ctl.{name}" in res.values:
+            out[f"{name}_final"] = float(res[f"ctl.{name}"][-1])
     out["sim_wall_time_s"] = float(res.wall_time)
     return out
 
 
-def sample_points(cfg: dict[str, np.ndarray], n: int, seed: int) -> list[dict[str, float]]:
-    """``n`` distinct configurations drawn (seeded) from the grid's configuration arrays."""
-    names = [k for k in cfg if k in PARAMETER_MAP]
+def run_point_adaptive(params: dict[str, Any]) -> dict[str, float]:
+    """run_point for the ``adaptive`` scheme (sweep ``function`` target)."""
+    return run_point(params, "adaptive")
+
+
+def run_point_human_payload(params: dict[str, Any]) -> dict[str, float]:
+    """run_point for the ``human_payload`` scheme (sweep ``function`` target)."""
+    return run_point(params, "human_payload")
+
+
+TARGETS = {"exo_payload": "run_point", "adaptive": "run_point_adaptive",
+           "human_payload": "run_point_human_payload"}
+
+
+def sample_points(cfg: dict[str, np.ndarray], n: int, seed: int, scheme: str = "exo_payload"
+                  ) -> list[dict[str, float]]:
+    """``n`` distinct configurations drawn (seeded) from the grid's configuration arrays (the
+    parameters the scheme's co-simulation takes; a grid parameter it does not take is an
+    error, so no grid axis is silently left out of the time domain)."""
+    known = SCHEME_PARAMETERS.get(scheme)
+    if known is None:
+        raise StabilityError(f"nonlinear confirmation supports {SCHEMES}, not {scheme!r}")
+    extra = sorted(k for k in cfg if k not in known and k != "k_L")
+    if extra:
+        raise StabilityError(f"nonlinear confirmation ({scheme}): grid parameter(s) {extra} "
+                             f"have no system variable; known: {sorted(known)}")
+    names = [k for k in cfg if k in known]
     size = len(next(iter(cfg.values())))
     rng = np.random.default_rng(seed)
     idx = rng.choice(size, size=min(n, size), replace=False)
@@ -131,7 +238,7 @@ def confirm(scheme: str, cfg: dict[str, np.ndarray], out: Path, samples: int = 2
         raise StabilityError(f"nonlinear confirmation supports {SCHEMES}, not {scheme!r}")
     if samples < 1:
         raise StabilityError("nonlinear confirmation needs samples >= 1")
-    points = sample_points(cfg, samples, seed)
+    points = sample_points(cfg, samples, seed, scheme)
     out.mkdir(parents=True, exist_ok=True)
     spec = out / "sweep.toml"
     cases = ",\n".join("  { " + ", ".join(f'"{k}" = {v!r}' for k, v in p.items()) + " }"
@@ -140,15 +247,17 @@ def confirm(scheme: str, cfg: dict[str, np.ndarray], out: Path, samples: int = 2
         "# generated by orchestrator/stability_confirm.py (nonlinear confirmation)\n"
         "[sweep]\n"
         f'name = "{out.parent.name}.nonlinear"\n'
-        'function = "orchestrator.stability_confirm:run_point"\n\n'
+        f'function = "orchestrator.stability_confirm:{TARGETS[scheme]}"\n\n'
         f"[[axes]]\nname = \"point\"\ncases = [\n{cases},\n]\n")
     summary = run_sweep(spec, out, workers=workers, progress=progress)
     table = pq.read_table(summary["table"]).to_pylist()
     names = list(points[0])
-    k_rest = rest_stiffness()
+    k_rest = rest_stiffness(SYSTEMS[scheme])
     lin_cfg = {k: np.array([p[k] for p in points]) for k in names}
     eng = Engine(scheme, ts=ts)
     lin = eng.margins({**lin_cfg, "k_L": k_rest})
+    # the admittance parameters the linear model uses (the adaptive rule computes them)
+    lin_parts = eng._parts(_arrays({**lin_cfg, "k_L": k_rest}))
     key = {tuple(round(p[k], 12) for k in names): i for i, p in enumerate(points)}
     rows = []
     for r in table:
@@ -162,17 +271,21 @@ def confirm(scheme: str, cfg: dict[str, np.ndarray], out: Path, samples: int = 2
         row["linear.continuous.stable"] = bool(lin["max_real"][i] < 0)
         row["linear.sampled.stable"] = bool(lin["max_abs_z"][i] < 1)
         row["linear.sampled.rate"] = float(np.log(lin["max_abs_z"][i]) / eng.c.ts)
+        if scheme == "adaptive":
+            row["linear.M_a"] = float(lin_parts["M_a"][i])
+            row["linear.G_a"] = float(lin_parts["G_a"][i])
         if r["status"] == "ok":
             for m in ("growth_rate", "peak_ratio", "stable", "faulted", "tau_pay_hat_final",
-                      "k_sched_final"):
-                row[f"nonlinear.{m}"] = float(r[f"metric.{m}"])
+                      "k_sched_final", "M_a_used_final", "G_a_used_final"):
+                if r.get(f"metric.{m}") is not None:
+                    row[f"nonlinear.{m}"] = float(r[f"metric.{m}"])
             row["nonlinear.stable"] = bool(row["nonlinear.stable"])
         else:
             row["error"] = r.get("error")
         rows.append(row)
     ok = [r for r in rows if r["status"] == "ok"]
     block: dict[str, Any] = {
-        "status": "run", "scheme": scheme, "system": str(SYSTEM.relative_to(REPO_ROOT)),
+        "status": "run", "scheme": scheme, "system": str(SYSTEMS[scheme].relative_to(REPO_ROOT)),
         "k_L": k_rest, "samples": len(points), "seed": seed, "completed": len(ok),
         "failed": len(rows) - len(ok), "sweep": str(out),
         "verdict": "nonlinear stable = |theta_p| envelope decays (fitted rate < 0, last peak < "
