@@ -180,6 +180,20 @@ def _grid_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ssp_export(args: argparse.Namespace) -> int:
+    from orchestrator.ssp import export_ssp
+
+    res = export_ssp(args.system, out=args.out, overrides=args.set, run=args.run,
+                     parameter_files=args.ssv)
+    for ref, value in res.exact_signals:
+        print(f"exo ssp: {ref}: constant signal exported as its start value {value!r}")
+    for w in res.warnings:
+        print(f"exo ssp: warning: {w}", file=sys.stderr)
+    print(f"exo ssp: {len(res.system.fmus)} components, {len(res.system.connections)} "
+          f"connections -> {res.path}")
+    return 0
+
+
 def _sweep_run(args: argparse.Namespace) -> int:
     from orchestrator.sweep import run_sweep
 
@@ -290,6 +304,18 @@ def make_parser() -> argparse.ArgumentParser:
     sweep_run.add_argument("--retry-failed", action="store_true",
                            help="run again the runs recorded as failed")
     sweep_run.set_defaults(func=_sweep_run)
+    ssp = sub.add_parser("ssp", help="SSP 1.0 (System Structure and Parameterization)")
+    ssp_sub = ssp.add_subparsers(dest="what", required=True)
+    ssp_exp = ssp_sub.add_parser("export", help="write a system or scenario as an .ssp "
+                                 "archive (orchestrator/ssp.py)")
+    ssp_exp.add_argument("system", help="system file, scenario file or scenario name")
+    ssp_exp.add_argument("--out", default=None, help="archive (default build/ssp/<system>.ssp)")
+    ssp_exp.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                         help="override FMU.PARAMETER=VALUE or system.KEY=VALUE (repeatable)")
+    ssp_exp.add_argument("--run", default=None, help="scenario run (default: the first)")
+    ssp_exp.add_argument("--ssv", action="store_true", help="parameter sets as resources/"
+                         "<fmu>.ssv files instead of inline in the .ssd")
+    ssp_exp.set_defaults(func=_ssp_export)
     return parser
 
 
