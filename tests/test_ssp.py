@@ -3,7 +3,8 @@
 1. the SystemStructure.ssd validates against the SSP 1.0 XML schemas that ship with FMPy
    (fmpy/ssp/schema: SystemStructureDescription.xsd; the inline parameter sets and the .ssv
    files against SystemStructureParameterValues.xsd, which the 1.0 .ssd schema only takes
-   laxly), read with lxml;
+   laxly), read with lxml (the `modelica` package's SSP 2.0 part is a master protocol
+   only: no reader, no schema);
 2. FMPy's SSP reader (fmpy.ssp.ssd.read_ssd) reads back the same components, connectors,
    connections and parameter values as the system file says (read here with tomllib and the
    FMUs' own modelDescription.xml, not through the exporter);
@@ -200,6 +201,24 @@ def test_constant_signal_becomes_the_start_value(tmp_path: Path) -> None:
     root = _validate_archive(res.path)
     p = root.find(".//ssd:Component[@name='arm']//ssv:Parameter[@name='tau_h']/ssv:Real", NS)
     assert float(p.get("value")) == TAU_H
+
+
+def test_scenario_run_sets_its_values(tmp_path: Path) -> None:
+    """A scenario's [[runs]] entry: its `set` assignments land in the parameter set."""
+    from fmpy.ssp.ssd import read_ssd
+
+    raw = tomllib.loads((REPO_ROOT / "orchestrator" / "scenarios" /
+                         "thesis.robot_compensation.toml").read_text())
+    for run in raw["runs"]:
+        res = export_ssp("thesis.robot_compensation", out=tmp_path / f"{run['name']}.ssp",
+                         run=run["name"])
+        ssd = read_ssd(str(res.path))
+        assert ssd.name.endswith(f".{run['name']}")
+        values = {f"{c.name}.{p.name}": p.value for c in ssd.system.elements
+                  for b in c.parameterBindings for ps in b.parameterValues for p in ps.parameters}
+        for assignment in run["set"]:
+            lhs, rhs = assignment.split("=")
+            assert float(values[lhs]) == float(rhs), assignment
 
 
 def test_errors_name_the_problem(tmp_path: Path) -> None:
