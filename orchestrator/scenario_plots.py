@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -24,6 +24,22 @@ import numpy as np
 
 if TYPE_CHECKING:
     from orchestrator.scenario import Scenario
+
+
+def _robust_ylim(ax: Any, curves: list[np.ndarray]) -> None:
+    """Keep a few extreme samples (e.g. a ratio near a zero denominator at the start) from
+    squashing a panel: when the full range is much wider than the 0.5-99.5 % range, limit
+    the axis to the latter (with a margin); the data are plotted unchanged."""
+    finite = [c[np.isfinite(c)] for c in curves]
+    data = np.concatenate(finite) if finite else np.array([])
+    if data.size < 10:
+        return
+    lo, hi = np.percentile(data, [0.5, 99.5])
+    full = float(data.max() - data.min())
+    core = float(hi - lo)
+    if core > 0.0 and full > 20.0 * core:
+        pad = 0.1 * core
+        ax.set_ylim(lo - pad, hi + pad)
 
 
 def plot_scenario(sc: Scenario, ns: Mapping[str, np.ndarray], out: Path) -> list[Path]:
@@ -37,8 +53,15 @@ def plot_scenario(sc: Scenario, ns: Mapping[str, np.ndarray], out: Path) -> list
                                  sharex=True, constrained_layout=True, squeeze=False)
         for ax, panel in zip(axes[:, 0], panels, strict=True):
             labels = panel.get("labels", panel["y"])
+            curves = []
             for expr, label in zip(panel["y"], labels, strict=False):
-                ax.plot(t, evaluate(str(expr), ns), label=str(label), linewidth=1.0)
+                y = np.asarray(evaluate(str(expr), ns), dtype=float)
+                curves.append(y)
+                ax.plot(t, y, label=str(label), linewidth=1.0)
+            if "ylim" in panel:
+                ax.set_ylim(*panel["ylim"])
+            else:
+                _robust_ylim(ax, curves)
             for h in panel.get("hlines", []):
                 ax.axhline(float(h), color="k", linestyle="--", linewidth=0.8)
             if "xlim" in panel:
