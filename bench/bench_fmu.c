@@ -48,7 +48,7 @@ int main(int argc, char **argv) {
         else if (v->type == MODEL_INTEGER) i[v->index] = (int32_t)v->start;
         else b[v->index] = v->start != 0.0;
     }
-    ModelData md = {0.0, r, i, b};
+    ModelData md = {0.0, r, i, b, NULL};   /* the plant keeps no model memory */
     model_initialize(&md);
     double t0 = now();
     for (long k = 0; k < n; k++) {

@@ -38,7 +38,7 @@ def compile_harness(workdir: Path) -> Path:
     manifest = tomllib.loads((manifest_dir / "manifest.toml").read_text())
     sources = [str((manifest_dir / s).resolve()) for s in manifest["model"]["sources"]]
     exe = workdir / "bench_fmu"
-    cmd = ["cc", "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra",
+    cmd = ["cc", "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
            "-I", str(REPO_ROOT / "fmus" / "runtime"), "-I", str(BUILD_DIR / "gen" / MODEL),
            "-I", str(REPO_ROOT / "fmus" / "physics"),
            "-I", os.path.join(os.path.dirname(fmpy.__file__), "c-code"),
