@@ -22,11 +22,14 @@ test: fmus
 test-fast: fmus
 	$(PYTEST) -q -m "not slow"
 
+# Benchmarks print ratios measured side by side in one run; nothing is asserted.
 bench: fmus
 	$(VENV)/bin/python bench/bench_fmu.py
+	$(VENV)/bin/python bench/bench_master.py
+	$(VENV)/bin/python bench/bench_stability.py
 
 lint: setup
-	$(VENV)/bin/ruff check codegen orchestrator tests bench
+	$(VENV)/bin/ruff check codegen orchestrator tests bench modelica
 
 clean:
 	rm -rf build
