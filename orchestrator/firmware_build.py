@@ -125,16 +125,18 @@ def build_control_library(extra_sources: list[Path] | tuple[Path, ...] = (),
                                 out_dir or FIRMWARE_OUT / "control", stem)
 
 
-def struct_defaults(header: str, ctype: str, init_function: str, fields: dict[str, str]
-                    ) -> dict[str, float]:
+def struct_defaults(header: str, ctype: str, init_function: str, fields: dict[str, str],
+                    args: str = "") -> dict[str, float]:
     """Field values of a firmware/control struct after its initialiser ran, read through a
     generated C shim (no ctypes layout mirror): ``fields`` maps a field name to its C
-    expression relative to ``p`` (e.g. ``{"ts": "p.ts"}``)."""
+    expression relative to ``p`` (e.g. ``{"ts": "p.ts"}``); ``args`` are further arguments
+    of the initialiser after ``&p`` (e.g. ``"2"`` for ``exo_params_set_preset(&p, 2)``)."""
     import ctypes
 
     names = list(fields)
     lines = [f'#include "{header}"', "double exo_struct_default(int i);",
-             "double exo_struct_default(int i) {", f"    {ctype} p;", f"    {init_function}(&p);",
+             "double exo_struct_default(int i) {", f"    {ctype} p;",
+             f"    (void){init_function}(&p{', ' + args if args else ''});",
              "    switch (i) {"]
     lines += [f"    case {i}: return (double)({fields[n]});" for i, n in enumerate(names)]
     lines += ["    default: return 0.0;", "    }", "}"]

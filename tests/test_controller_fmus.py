@@ -526,3 +526,28 @@ def test_controller_runs_in_libcosim() -> None:
                        output_interval=2e-3, start_values={"input_units": 1, "tau_act_in": 0.5})
     assert theta_ref == pytest.approx(float(res["theta_ref"][50]), rel=1e-6)
     assert theta_ref > 0.0
+
+
+def test_manifest_starts_equal_the_library_presets() -> None:
+    """Each exoskeleton controller FMU's admittance starts (manifest) are the values its
+    library preset sets (exo_params_set_preset, firmware/control/exo_controller.c), read
+    from the C: the two places cannot drift apart."""
+    import tomllib
+
+    from orchestrator.firmware_build import struct_defaults
+
+    fields = ("M_a", "B_a", "G_a", "advantage", "tau_pay_hand")
+    checked = 0
+    for manifest in sorted((REPO / "firmware" / "controllers").glob("*/manifest.toml")):
+        doc = tomllib.loads(manifest.read_text())
+        if "../exo_adapter.c" not in doc["model"].get("sources", []):
+            continue  # the VSA-MC controllers have no presets
+        starts = {v["name"]: v["start"] for v in doc["variables"] if "start" in v}
+        preset = int(starts["configuration"])
+        c = struct_defaults("exo_controller.h", "exo_params", "exo_params_set_preset",
+                            {f: f"p.{f}" for f in fields}, args=str(preset))
+        for f in fields:
+            if f in starts:
+                assert float(starts[f]) == pytest.approx(c[f], rel=1e-6), (manifest.parent.name, f)
+                checked += 1
+    assert checked >= 8 * 4
