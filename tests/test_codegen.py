@@ -339,7 +339,7 @@ def test_included_variables_come_first_and_appear_in_the_xml(tmp_path: Path,
 
 
 def test_included_file_counts_in_token_and_build_hash(tmp_path: Path) -> None:
-    layout = _stub_layout(tmp_path / "repo")
+    layout = _double_runtime_layout(tmp_path / "repo")
     path, included = write_including_oscillator(tmp_path / "models" / "Osc")
     token = load_manifest(path).instantiation_token
     assert load_manifest(path).instantiation_token == token
@@ -615,10 +615,12 @@ def test_c_glue_without_states_integers_or_event_indicators(tmp_path: Path) -> N
 
 
 # ---------------------------------------------------------------------------------------
-# building FMUs: mechanics with a stub runtime (independent of fmus/runtime)
+# building FMUs: the build mechanics (file set, zip layout, hashes) with a test-double
+# runtime whose fmi2.c/fmi3.c only reference model_info, so these tests do not depend on
+# fmus/runtime; the real runtime is exercised end to end further below and in other files
 
 
-def _stub_layout(root: Path) -> Layout:
+def _double_runtime_layout(root: Path) -> Layout:
     runtime = root / "fmus" / "runtime"
     runtime.mkdir(parents=True)
     (root / "fmus" / "physics").mkdir()
@@ -627,13 +629,13 @@ def _stub_layout(root: Path) -> Layout:
     for version in ("2", "3"):
         (runtime / f"fmi{version}.c").write_text(
             f'#include "fmi{version}Functions.h"\n#include "model_vars.h"\n'
-            "const char *stub_model_name(void);\n"
-            "const char *stub_model_name(void) { return model_info.model_name; }\n")
+            "const char *double_model_name(void);\n"
+            "const char *double_model_name(void) { return model_info.model_name; }\n")
     return Layout(root)
 
 
-def test_build_mechanics_with_stub_runtime(tmp_path: Path, osc_manifest: Path) -> None:
-    layout = _stub_layout(tmp_path / "repo")
+def test_build_mechanics_with_a_test_double_runtime(tmp_path: Path, osc_manifest: Path) -> None:
+    layout = _double_runtime_layout(tmp_path / "repo")
     out = tmp_path / "build"
     paths = build_fmus([str(osc_manifest)], out=out, layout=layout)
     fmu2 = out / "fmus" / "fmi2" / "CgOscillator.fmu"
@@ -671,7 +673,7 @@ def test_build_mechanics_with_stub_runtime(tmp_path: Path, osc_manifest: Path) -
 
 
 def test_compiler_error_is_build_error_with_stderr(tmp_path: Path) -> None:
-    layout = _stub_layout(tmp_path / "repo")
+    layout = _double_runtime_layout(tmp_path / "repo")
     broken = OSC_C.replace("m->r[R_der_x] = m->r[R_v];", "m->r[R_der_x] = m->r[R_no_such];")
     manifest = write_oscillator(tmp_path / "Broken", broken)
     with pytest.raises(BuildError) as info:

@@ -10,6 +10,7 @@ import pytest
 
 from codegen import gains
 from tests import control_lib as cl
+from tests.toolchain import require_arm_toolchain
 
 
 def test_sources_list_every_c_file_once() -> None:
@@ -36,9 +37,7 @@ def test_double_promotion_flag_is_effective(tmp_path) -> None:
 def test_compiles_with_contract_flags_and_no_globals(tmp_path, cross: bool) -> None:
     gen = gains.generate(tmp_path / "gen")
     if cross:
-        cc = shutil.which("arm-none-eabi-gcc")
-        if cc is None:
-            pytest.skip("arm-none-eabi-gcc not installed")
+        cc = require_arm_toolchain()
         flags = ["-mcpu=cortex-m3", "-mthumb", *[f for f in cl.CFLAGS if f != "-ffp-contract=off"]]
         objdump = shutil.which("arm-none-eabi-objdump")
     else:

@@ -8,11 +8,12 @@ import subprocess
 import pytest
 
 from orchestrator import firmware_build as fb
+from tests.toolchain import require_arm_toolchain
 
-pytestmark = pytest.mark.skipif(
-    fb.arm_toolchain() is None,
-    reason="LOUD SKIP: arm-none-eabi-gcc is not installed (tools/setup.sh installs "
-           "gcc-arm-none-eabi from tools/apt-packages.txt; CI must have it)")
+
+@pytest.fixture(scope="module", autouse=True)
+def _arm_toolchain() -> None:
+    require_arm_toolchain()
 
 
 @pytest.fixture(scope="module")

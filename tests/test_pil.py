@@ -5,16 +5,16 @@ from __future__ import annotations
 import pytest
 
 from orchestrator import firmware_build as fb
+from tests.toolchain import require_arm_toolchain
 
-pytestmark = pytest.mark.skipif(
-    fb.arm_toolchain() is None,
-    reason="LOUD SKIP: arm-none-eabi-gcc is not installed (tools/setup.sh installs it; CI must have it)")
+
+@pytest.fixture(scope="module", autouse=True)
+def _arm_toolchain() -> None:
+    require_arm_toolchain()
 
 
 @pytest.fixture(scope="module")
 def arm():
-    if not fb.control_sources():
-        pytest.skip("firmware/control/sources.txt does not exist yet: no control step to compare")
     from orchestrator import pil
 
     elf = fb.build_firmware()[0]

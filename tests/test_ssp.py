@@ -41,8 +41,11 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
 SYSTEMS = REPO_ROOT / "examples" / "systems"
 
-pytestmark = pytest.mark.skipif(not SSD_XSD.is_file(),
-                                reason="FMPy ships no SSP 1.0 schema in this version")
+
+
+def test_fmpy_ships_the_ssp10_schemas() -> None:
+    """The pinned FMPy (pyproject.toml) carries the SSP 1.0 XSDs the checks below use."""
+    assert SSD_XSD.is_file() and SSV_XSD.is_file()
 
 
 def _schema(path: Path) -> etree.XMLSchema:
