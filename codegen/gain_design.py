@@ -73,11 +73,13 @@ class PlantParameters:
     l_M: float
     g: float
     n: float
-    eta: float
+    eta: float                 # the efficiency the manifest's efficiency_source selects
     k_t: float
     payload_adds_inertia: bool
     poly_c1: float
     poly_c3: float
+    eta_g: float               # Appendix C code's efficiency (manifest eta_g)
+    eta_table: float           # Table 3.4's eta_wg eta_mg (manifest eta_wg * eta_mg)
 
     @property
     def beta(self) -> float:
@@ -106,6 +108,7 @@ def plant_parameters(path: Path = PLANT_MANIFEST) -> PlantParameters:
         n=start("n_gear"), eta=eta, k_t=start("k_t"),
         payload_adds_inertia=bool(m.variable("payload_adds_inertia").start),
         poly_c1=start("poly_c1"), poly_c3=start("poly_c3"),
+        eta_g=start("eta_g"), eta_table=start("eta_wg") * start("eta_mg"),
     )
 
 

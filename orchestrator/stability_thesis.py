@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from codegen.gain_design import PlantParameters, plant_parameters
 from orchestrator.stability import (
     DEFAULTS,
     Engine,
@@ -103,40 +104,11 @@ def variants() -> list[Variant]:
     ]
 
 
-@dataclass(frozen=True)
-class Table34:
-    J_tot: float
-    B_m: float
-    B_vsm: float
-    J_p: float
-    B_p: float
-    m_p: float
-    l_p: float
-    l_M: float
-    g: float
-    n: float
-    k_t: float
-    eta_g: float
-    eta_table: float
-
-
 @cache
-def table_3_4() -> Table34:
-    """Table 3.4 / Appendix C values from the plant manifest defaults."""
-    from codegen.gain_design import PLANT_MANIFEST
-    from codegen.manifest import load_manifest
-
-    m = load_manifest(PLANT_MANIFEST)
-
-    def s(name: str) -> float:
-        v = m.variable(name).start
-        if v is None:
-            raise StabilityError(f"plant manifest has no start value for {name}")
-        return float(v)
-
-    return Table34(J_tot=s("J_tot"), B_m=s("B_m"), B_vsm=s("B_vsm"), J_p=s("J_p"), B_p=s("B_p"),
-                   m_p=s("m_p"), l_p=s("l_p"), l_M=s("l_M"), g=s("g"), n=s("n_gear"),
-                   k_t=s("k_t"), eta_g=s("eta_g"), eta_table=s("eta_wg") * s("eta_mg"))
+def table_3_4() -> PlantParameters:
+    """Table 3.4 / Appendix C values from the plant manifest defaults (the gain design's
+    reader, codegen.gain_design.plant_parameters: one source of truth)."""
+    return plant_parameters()
 
 
 def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
