@@ -10,8 +10,6 @@ locator tolerances) are excluded from the torque comparison.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from ctypes import POINTER, c_double
 from functools import cache
 from pathlib import Path
@@ -25,6 +23,7 @@ from scipy.integrate import solve_ivp
 
 from orchestrator.paths import fmu_path
 from tests.fmi_helpers import instance
+from tests.test_modelica_library import _tools
 
 REPO = Path(__file__).resolve().parent.parent
 RTOL = 2e-4     # relative to the signal's largest magnitude over the horizon
@@ -32,14 +31,6 @@ ATOL = 1e-6
 EVENT_GAP = 2e-3   # s
 
 
-def _tools() -> Any:
-    spec = importlib.util.spec_from_file_location("exovsa_tools", REPO / "modelica" /
-                                                  "exovsa_tools.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["exovsa_tools"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 @cache
