@@ -9,9 +9,10 @@ examples/systems/plant_arm.toml) is run
 
 Then the scenario thesis.admittance_constant (plant ME + arm ME + GsLqrConstant CS at 1 ms,
 orchestrator/scenarios): its real-time factor in the native master (issue target >= 200x) with
-the speed options (orchestrator.master.OPTIONS) all on and all off (the plain path: two event
-iterations and CVODE restarts per sample, CVODE's own Jacobian at each), side by side in the
-same run, with the solver counters per controller sample, and the
+CVODE and the speed options (orchestrator.master.OPTIONS) all on and all off (the plain path:
+two event iterations and CVODE restarts per sample, CVODE's own Jacobian at each), and with
+the two Rosenbrock-W solvers (ROS34PW2 and the ode23s pair, the "auto" choice), side by side
+in the same run, with the solver counters per controller sample, and the
 same three FMUs all as Co-Simulation FMUs (1 ms communication step, voluntary torque held at its
 bias 2 N m because libcosim has no signal sources) run by this master and by libcosim
 (libcosimpy) in the same process, as a ratio.
@@ -91,28 +92,37 @@ def admittance(stop: float) -> None:
     me = build_system(raw)
     print(f"thesis.admittance_constant, {stop:g} s (plant + arm ME joint CVODE, controller CS 1 ms)")
     best = {}
-    for label, opts in (("plain path (options=0)", 0), ("speed options on", ALL_OPTIONS)):
-        simulate(me, options=opts)
+    runs_of = (("CVODE, plain path (options=0)", 0, "cvode"),
+               ("CVODE, speed options on", ALL_OPTIONS, "cvode"),
+               ("ROS34PW2, options on", ALL_OPTIONS, "ros34pw2"),
+               (f"ode23s pair, options on (auto: {me.integrator})", ALL_OPTIONS, "ros23"))
+    for label, opts, solver in runs_of:
+        simulate(me, options=opts, solver=solver)
         runs = []
         for _ in range(3):            # wall time and CPU time of this process (shared machine)
             c0 = time.process_time()
-            r = simulate(me, options=opts)
+            r = simulate(me, options=opts, solver=solver)
             runs.append((r, time.process_time() - c0))
         r, cpu = min(runs, key=lambda rc: rc[0].wall_time)
-        best[opts] = r
+        best[(opts, solver)] = r
         st, n = r.stats, r.stats["cs_steps"]
-        print(f"  {label:24s} {r.wall_time * 1e3:8.2f} ms  {r.real_time_factor:6.0f}x real time "
+        print(f"  {label:44s} {r.wall_time * 1e3:8.2f} ms  {r.real_time_factor:6.0f}x real time "
               f"(CPU {stop / cpu:5.0f}x; issue target >= 200x)")
         print("      per sample: " + ", ".join(
             f"{k} {st[key] / n:.2f}" for k, key in (
                 ("steps", "steps"), ("RHS", "rhs_evaluations"), ("roots", "root_evaluations"),
                 ("Jacobians", "jacobian_evaluations"), ("reused", "jacobian_reuses"),
                 ("restarts", "solver_restarts"), ("event iterations", "event_iterations"),
-                ("error-test failures", "error_test_failures"))))
-    print(f"  speed-up: {best[0].wall_time / best[ALL_OPTIONS].wall_time:.2f}x; largest "
-          "difference of the recorded variables between the paths: " + ", ".join(
-              f"{k} {float(abs(best[0][k] - best[ALL_OPTIONS][k]).max()):.1e}"
-              for k in ("plant.theta_p", "arm.tau_act")))
+                ("error-test failures", "error_test_failures"),
+                ("skipped event iterations", "skipped_event_iterations"))))
+    plain = best[(0, "cvode")]
+    for (opts, solver), r in best.items():
+        if (opts, solver) == (0, "cvode"):
+            continue
+        print(f"  {solver} options {opts}: speed-up over the plain CVODE path "
+              f"{plain.wall_time / r.wall_time:.2f}x; largest difference of the recorded "
+              "variables: " + ", ".join(f"{k} {float(abs(plain[k] - r[k]).max()):.1e}"
+                                        for k in ("plant.theta_p", "arm.tau_act")))
     # all-CS variant: the same FMUs, every one stepped at 1 ms
     cs_raw = copy.deepcopy(raw)
     for f in cs_raw["fmus"].values():

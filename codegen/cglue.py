@@ -127,7 +127,12 @@ def model_vars_c(m: Manifest) -> str:
     der_def, der_ref = _index_array("derivative_index", "N_STATES", m.derivatives)
     ei_def, ei_ref = _index_array("event_indicator_index", "N_EVENT_INDICATORS",
                                   m.event_indicators)
-    for text in (state_def, der_def, ei_def):
+    nom_def, nom_ref = "", "NULL"
+    if m.states and any(v.nominal is not None for v in m.states):
+        body = ", ".join(_double(v.nominal if v.nominal is not None else 1.0) for v in m.states)
+        nom_def, nom_ref = f"static const double state_nominal[N_STATES] = {{{body}}};\n", \
+            "state_nominal"
+    for text in (state_def, der_def, ei_def, nom_def):
         if text:
             parts.append(text)
     if state_def or ei_def:
@@ -144,6 +149,7 @@ def model_vars_c(m: Manifest) -> str:
         "    .n_states = N_STATES,\n",
         f"    .state_index = {state_ref},\n",
         f"    .derivative_index = {der_ref},\n",
+        f"    .state_nominal = {nom_ref},\n",
         "    .n_event_indicators = N_EVENT_INDICATORS,\n",
         f"    .event_indicator_index = {ei_ref},\n",
         "    .idx_cs_rtol = R_cs_rtol,\n",

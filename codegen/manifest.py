@@ -61,7 +61,7 @@ _MEMORY_KEYS = frozenset({"header", "type"})
 _EXPERIMENT_KEYS = frozenset({"start", "stop", "step", "tolerance"})
 _VARIABLE_KEYS = frozenset(
     {"name", "type", "causality", "variability", "unit", "start", "min", "max", "description",
-     "state", "derivative_of", "event_indicator", "dependencies"}
+     "state", "derivative_of", "event_indicator", "dependencies", "nominal"}
 )
 
 
@@ -107,6 +107,9 @@ class Variable:
     depends on its state only."""
     runtime: bool = False
     """Declared by codegen for the runtime (cs_rtol, ...), not by the manifest."""
+    nominal: float | None = None
+    """Real: the variable's typical magnitude (FMI ``nominal``); for a state the scale of
+    its absolute tolerance in integrators (fmi2GetNominalsOfContinuousStates)."""
 
     @property
     def c_enum(self) -> str:
@@ -321,6 +324,7 @@ class _Draft:
     dependencies: tuple[str, ...] | None
     origin: Path
     """The file that declares the variable (the manifest or an included file)."""
+    nominal: float | None = None
 
 
 def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
@@ -448,9 +452,20 @@ def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
                        "output depends on directly)")
         dependencies = None
 
+    nominal: float | None = None
+    if "nominal" in table:
+        raw_nom = table["nominal"]
+        if t != "Real":
+            chk.var(where, "only a Real has a 'nominal'")
+        elif isinstance(raw_nom, bool) or not isinstance(raw_nom, (int, float)) or \
+                not (math.isfinite(raw_nom) and raw_nom > 0):
+            chk.var(where, f"'nominal' must be a finite number > 0, got {raw_nom!r}")
+        else:
+            nominal = float(raw_nom)
+
     return _Draft(name, t, c, v, description, cast(str | None, unit), start, vmin, vmax,
                   state, cast(str | None, derivative_of), event_indicator, dependencies,
-                  chk.file)
+                  chk.file, nominal)
 
 
 def _dependencies(chk: _Checker, where: str, raw: object) -> tuple[str, ...] | None:
@@ -740,6 +755,7 @@ def _assemble(drafts: list[_Draft]) -> tuple[Variable, ...]:
             start=d.start, min=d.min, max=d.max, state=d.state, derivative_of=d.derivative_of,
             event_indicator=d.event_indicator,
             dependencies=(d.name,) if d.state and d.causality == "output" else d.dependencies,
+            nominal=d.nominal,
         ))
         counters[d.type] += 1
     for vr, p in enumerate(RUNTIME_PARAMETERS, start=len(drafts) + 1):

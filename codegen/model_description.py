@@ -160,6 +160,7 @@ def fmi2_model_description(m: Manifest, sources: Sequence[str] = ()) -> bytes:
             _sub(sv, "Real", unit=v.unit,
                  min=None if v.min is None else _num(v.min),
                  max=None if v.max is None else _num(v.max),
+                 nominal=None if v.nominal is None else _num(v.nominal),
                  start=start,
                  derivative=None if v.derivative_of is None else str(index[v.derivative_of]))
         elif v.type == "Integer":
@@ -235,6 +236,7 @@ def fmi3_model_description(m: Manifest) -> bytes:
              unit=v.unit if v.type == "Real" else None,
              min=None if v.min is None else _num(v.min),
              max=None if v.max is None else _num(v.max),
+             nominal=None if v.nominal is None else _num(v.nominal),
              start=_num(v.start) if with_start and v.start is not None else None,
              derivative=None if v.derivative_of is None else str(vr_of[v.derivative_of]))
 

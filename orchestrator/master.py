@@ -28,6 +28,7 @@ from orchestrator.paths import BUILD_DIR, REPO_ROOT
 from orchestrator.system import Ref, System
 
 NATIVE_SRC = REPO_ROOT / "orchestrator" / "native" / "master.c"
+NATIVE_SOURCES = (NATIVE_SRC, NATIVE_SRC.with_name("rosw.c"), NATIVE_SRC.with_name("rosw.h"))
 NATIVE_DIR = BUILD_DIR / "native"
 SUNDIALS_DIR = BUILD_DIR / "sundials" / "usr"
 SUNDIALS_LIB = SUNDIALS_DIR / "lib" / "x86_64-linux-gnu" / "libsundials_cvode.a"
@@ -40,9 +41,9 @@ _MODE_CODE = {"zoh": 0, "linear": 1}
 STAT_NAMES = ("rows", "rhs_evaluations", "steps", "state_events", "step_events", "time_events",
               "cs_steps", "solver_restarts", "root_evaluations", "final_time",
               "jacobian_evaluations", "jacobian_reuses", "event_iterations", "parameter_changes",
-              "error_test_failures", "convergence_failures")
+              "error_test_failures", "convergence_failures", "skipped_event_iterations")
 OPTIONS = {"state_slots": 1, "cache": 2, "merge_events": 4, "jacobian_cache": 8,
-           "initial_step": 16}
+           "initial_step": 16, "continuous_inputs": 32}
 """Speed options of the native loop (orchestrator/native/master.c, OPT_*); all on by
 default, ``simulate(..., options=0)`` runs the plain path (kept to measure against)."""
 ALL_OPTIONS = sum(OPTIONS.values())
@@ -54,7 +55,8 @@ class MasterError(RuntimeError):
 
 def _build_inputs_hash(cc: str) -> str:
     h = hashlib.sha256()
-    h.update(NATIVE_SRC.read_bytes())
+    for src in NATIVE_SOURCES:
+        h.update(src.read_bytes())
     h.update(" ".join(CFLAGS).encode())
     h.update(str(SUNDIALS_LIB.stat().st_size).encode())
     h.update(subprocess.run([cc, "--version"], capture_output=True, text=True, check=False).stdout.encode())
@@ -78,7 +80,7 @@ def build_native(force: bool = False) -> Path:
     NATIVE_DIR.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=NATIVE_DIR, prefix=".master.", suffix=".so")
     os.close(fd)
-    cmd = [cc, *CFLAGS, f"-I{SUNDIALS_DIR / 'include'}", f"-I{FMI_HEADERS}", str(NATIVE_SRC),
+    cmd = [cc, *CFLAGS, f"-I{SUNDIALS_DIR / 'include'}", f"-I{FMI_HEADERS}", *(str(p) for p in NATIVE_SOURCES if p.suffix == ".c"),
            "-o", tmp, str(SUNDIALS_LIB), "-Wl,--exclude-libs,ALL", "-ldl", "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
@@ -110,6 +112,8 @@ def _lib() -> ctypes.CDLL:
             "exo_master_add_slot": (I, [P, I, I, U, I]),
             "exo_master_add_param_event": (I, [P, D, I, I, U, D]),
             "exo_master_set_options": (None, [P, I]),
+            "exo_master_set_solver": (I, [P, I]),
+            "exo_master_set_port_discrete": (I, [P, I]),
             "exo_master_add_port": (I, [P, I, I, U, I, I, I]),
             "exo_master_set_schedule": (I, [P, IP, S]),
             "exo_master_add_record": (I, [P, I, I, U]),
@@ -155,11 +159,25 @@ def _ptr(a: np.ndarray) -> Any:
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
+SOLVER_CODES = {"cvode": 0, "ros34pw2": 1, "ros23": 2}
+SOLVER_METHODS = {
+    "cvode": "SUNDIALS CVODE BDF, Newton, dense direct, restarted at events",
+    "ros34pw2": "Rosenbrock-W ROS34PW2 (Rang & Angermann 2005, order 3(2)), lagged "
+                "difference-quotient Jacobian, SUNDIALS dense LU",
+    "ros23": "Rosenbrock-W pair of MATLAB's ode23s (Shampine & Reichelt 1997, order 2(3)), "
+             "lagged difference-quotient Jacobian, SUNDIALS dense LU",
+}
+
+
 def simulate(system: System, record: list[Ref] | None = None,
-             options: int = ALL_OPTIONS) -> Result:
+             options: int = ALL_OPTIONS, solver: str | None = None) -> Result:
     """Run ``system`` from its start to its stop time; record ``record`` (default: the
     system's ``[record]`` list) every ``output_interval``. ``options``: the native loop's
-    speed options (:data:`OPTIONS`, bits; 0 = the plain path)."""
+    speed options (:data:`OPTIONS`, bits; 0 = the plain path); ``solver``: "cvode" or
+    "rosw" instead of the system's :attr:`~orchestrator.system.System.integrator`."""
+    integrator = solver or system.integrator
+    if integrator not in SOLVER_CODES:
+        raise MasterError(f"unknown solver {integrator!r} (one of {', '.join(SOLVER_CODES)})")
     lib = _lib()
     refs = list(record if record is not None else system.record)
     names = list(system.fmus)
@@ -167,6 +185,7 @@ def simulate(system: System, record: list[Ref] | None = None,
     tmp = Path(tempfile.mkdtemp(prefix="exo-master-"))
     m = lib.exo_master_new()
     lib.exo_master_set_options(m, int(options))
+    lib.exo_master_set_solver(m, SOLVER_CODES[integrator])
     keep: list[Any] = []
     try:
         def check(rc: int, what: str) -> int:
@@ -225,6 +244,8 @@ def simulate(system: System, record: list[Ref] | None = None,
             if ref in sig_of and system.fmus[ref.fmu].kind == "ME":
                 events.append(sig_of[ref].breakpoints)
             port[ref] = check(lib.exo_master_add_port(m, *var(ref), s, ts, tn), f"port {ref}")
+            if system.fmus[ref.fmu].variables[ref.var].variability == "discrete":
+                check(lib.exo_master_set_port_discrete(m, port[ref]), f"port {ref}")
 
         ops = [slot[ref] if kind == "get" else -port[ref] - 1 for kind, ref in system.schedule]
         ops_arr = (ctypes.c_int * max(1, len(ops)))(*ops)
@@ -257,7 +278,9 @@ def simulate(system: System, record: list[Ref] | None = None,
         n = int(stats[0])
         tgrid = system.start + np.arange(n) * system.output_interval
         values = {str(r): out[:n, k].copy() for k, r in enumerate(refs)}
-        return Result(tgrid, values, dict(zip(STAT_NAMES, stats.tolist())), wall)
+        res = Result(tgrid, values, dict(zip(STAT_NAMES, stats.tolist())), wall)
+        res.config["solver"] = integrator
+        return res
     finally:
         lib.exo_master_free(m)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -274,8 +297,8 @@ def run_config(system: System, result: Result | None = None) -> dict[str, Any]:
         "source": str(system.source) if system.source else None,
         "start": system.start, "stop": system.stop,
         "output_interval": system.output_interval, "signal_step": system.signal_step,
-        "solver": {"method": "CVODE BDF, Newton, dense direct", "rtol": system.rtol,
-                   "atol": system.atol, "max_step": system.max_step},
+        "solver": {"method": SOLVER_METHODS[system.integrator], "setting": system.solver,
+                   "rtol": system.rtol, "atol": system.atol, "max_step": system.max_step},
         "seed": system.seed,
         "fmus": {n: {"path": str(f.path), "sha256": sha256_file(f.path), "kind": f.kind,
                      "fmi_version": f.fmi_version, "period": f.period,

@@ -10,9 +10,11 @@ A system file::
     output_interval = 1e-3
     signal_step = 1e-4            # grid of sampled signals (default 1e-4 s)
     seed = 1                      # noise seed (each [[noise]] may give its own)
-    rtol = 1e-6                   # CVODE tolerances, largest step (0: no limit)
+    rtol = 1e-6                   # integrator tolerances, largest step (0: no limit)
     atol = 1e-8
     max_step = 0.0
+    solver = "auto"               # "cvode" (BDF), "ros34pw2" or "ros23" (Rosenbrock-W), or
+                                  # "auto": ros23 when CS FMUs sample the ME ones, else cvode
 
     [fmus.plant]
     model = "ExoskeletonPlant"    # a project model (build/fmus/fmi<version>/), or
@@ -85,7 +87,10 @@ class SystemDescriptionError(ValueError):
 
 
 _SYSTEM_KEYS = {"name", "description", "start", "stop", "output_interval", "signal_step",
-                "seed", "rtol", "atol", "max_step"}
+                "seed", "rtol", "atol", "max_step", "solver"}
+AUTO_SAMPLED = "ros23"
+"""The integrator "auto" picks for ME states next to sampled CS FMUs (bench/bench_master.py)."""
+SOLVERS = ("auto", "cvode", "ros34pw2", "ros23")
 _FMU_KEYS = {"model", "path", "fmi_version", "kind", "period", "parameters"}
 _TOP_KEYS = {"system", "fmus", "connections", "signals", "noise", "record", "events"}
 _EVENT_KEYS = {"time", "set", "value"}
@@ -159,6 +164,21 @@ class System:
     """Scheduled parameter changes (time, FMU.parameter, value), sorted by time."""
     schedule: list[tuple[str, Ref]] = field(default_factory=list)
     """Continuous-phase order: ("get", output) and ("set", input) of the ME FMUs."""
+    solver: str = "auto"
+    """Integrator of the ME states: "cvode", "ros34pw2", "ros23" or "auto" (see
+    :attr:`integrator`)."""
+
+    @property
+    def integrator(self) -> str:
+        """The integrator that runs: ``solver``, with "auto" resolved to :data:`AUTO_SAMPLED`
+        (a one-step Rosenbrock-W method: nothing to restart at the sample instants) when Co-Simulation
+        FMUs are sampled next to ME FMUs with states, else "cvode" (BDF: long steps on free
+        motion)."""
+        if self.solver != "auto":
+            return self.solver
+        me_states = any(f.kind == "ME" and f.n_states for f in self.fmus.values())
+        sampled = any(f.kind == "CS" for f in self.fmus.values())
+        return AUTO_SAMPLED if me_states and sampled else "cvode"
 
 
 # ---------------------------------------------------------------------------------------
@@ -370,6 +390,11 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
             problems.append(f"system: '{key}' must be > 0, got {val}")
     if max_step < 0:
         problems.append("system: 'max_step' must be >= 0 (0: no limit)")
+    solver = sysd.get("solver", "auto")
+    if solver not in SOLVERS:
+        problems.append(f"system: 'solver' must be one of {', '.join(map(repr, SOLVERS))}, "
+                        f"got {solver!r}")
+        solver = "auto"
 
     fmus: dict[str, FmuInstance] = {}
     fmu_specs = raw.get("fmus", {})
@@ -596,7 +621,7 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
         description=str(sysd.get("description", "")), source=source, start=start, stop=stop,
         output_interval=dt_out, signal_step=dt_sig, seed=int(seed), rtol=rtol, atol=atol,
         max_step=max_step, fmus=fmus, connections=connections, signals=signals, noise=noise,
-        record=record, raw=dict(raw), events=events,
+        record=record, raw=dict(raw), events=events, solver=str(solver),
     )
     if not problems:
         try:

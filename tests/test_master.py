@@ -111,7 +111,16 @@ def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
             "MsGain": out / "fmus" / "fmi2" / "MsGain.fmu"}
 
 
-def test_two_coupled_linear_me_fmus_match_the_matrix_exponential(test_fmus: dict) -> None:
+SOLVERS = ["cvode", "ros34pw2", "ros23"]
+# global error at rtol 1e-9 over the 4 s closed-form runs: the order-2 ode23s pair controls
+# the local error of the solution it carries on (no local extrapolation), so its global
+# error is a few hundred tolerances (measured 2.1e-7); the others stay below 1e-7
+GLOBAL_TOL = {"cvode": 1e-7, "ros34pw2": 1e-7, "ros23": 5e-7}
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_two_coupled_linear_me_fmus_match_the_matrix_exponential(test_fmus: dict,
+                                                                 solver: str) -> None:
     a1, b1, a2, b2 = 0.5, 2.0, 1.5, -3.0
     sysd = {
         "system": {"stop": 4.0, "output_interval": 0.01, "rtol": 1e-9, "atol": 1e-12},
@@ -122,16 +131,17 @@ def test_two_coupled_linear_me_fmus_match_the_matrix_exponential(test_fmus: dict
         "connections": [{"from": "A.x", "to": "B.u"}, {"from": "B.x", "to": "A.u"}],
         "record": {"variables": ["A.x", "B.x", "A.u"]},
     }
-    res = simulate(build_system(sysd))
+    res = simulate(build_system(sysd), solver=solver)
     mat = np.array([[-a1, b1], [b2, -a2]])
     ref = np.array([scipy.linalg.expm(mat * t) @ np.array([1.0, -0.5]) for t in res.time])
     assert len(res.time) == 401 and res.time[-1] == pytest.approx(4.0)
-    np.testing.assert_allclose(res["A.x"], ref[:, 0], atol=1e-7)
-    np.testing.assert_allclose(res["B.x"], ref[:, 1], atol=1e-7)
+    np.testing.assert_allclose(res["A.x"], ref[:, 0], atol=GLOBAL_TOL[solver])
+    np.testing.assert_allclose(res["B.x"], ref[:, 1], atol=GLOBAL_TOL[solver])
     np.testing.assert_allclose(res["A.u"], res["B.x"], atol=1e-12)   # connection
 
 
-def test_step_signal_is_a_time_event(test_fmus: dict) -> None:
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_step_signal_is_a_time_event(test_fmus: dict, solver: str) -> None:
     a, b, ts, u1 = 2.0, 3.0, 0.37, 1.5
     sysd = {
         "system": {"stop": 1.5, "output_interval": 0.01, "rtol": 1e-9, "atol": 1e-12},
@@ -140,15 +150,16 @@ def test_step_signal_is_a_time_event(test_fmus: dict) -> None:
         "signals": [{"to": "P.u", "type": "step", "time": ts, "final": u1}],
         "record": {"variables": ["P.x", "P.u"]},
     }
-    res = simulate(build_system(sysd))
+    res = simulate(build_system(sysd), solver=solver)
     t = res.time
     ref = np.where(t < ts, 0.0, b * u1 / a * (1.0 - np.exp(-a * (t - ts))))
-    np.testing.assert_allclose(res["P.x"], ref, atol=1e-7)
+    np.testing.assert_allclose(res["P.x"], ref, atol=GLOBAL_TOL[solver])
     np.testing.assert_array_equal(res["P.u"], np.where(t < ts - 1e-12, 0.0, u1))
     assert res.stats["time_events"] >= 1
 
 
-def test_sampled_controller_matches_discrete_closed_form(test_fmus: dict) -> None:
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_sampled_controller_matches_discrete_closed_form(test_fmus: dict, solver: str) -> None:
     a, b, k_gain, h, ref_value, x0 = 0.8, 2.0, 1.2, 0.05, 0.3, 1.0
     sysd = {
         "system": {"stop": 2.0, "output_interval": h, "rtol": 1e-10, "atol": 1e-12},
@@ -160,7 +171,7 @@ def test_sampled_controller_matches_discrete_closed_form(test_fmus: dict) -> Non
                         {"from": "ctrl.u", "to": "plant.u"}],
         "record": {"variables": ["plant.x", "ctrl.u"]},
     }
-    res = simulate(build_system(sysd))
+    res = simulate(build_system(sysd), solver=solver)
     ad = math.exp(-a * h)
     bd = b * (1.0 - ad) / a
     n = len(res.time)
@@ -198,9 +209,10 @@ def _plant_arm(stop: float) -> dict[str, Any]:
     }
 
 
-def test_joint_me_integration_matches_fine_step_cosimulation() -> None:
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_joint_me_integration_matches_fine_step_cosimulation(solver: str) -> None:
     stop, h = 0.4, 1e-5
-    res = simulate(build_system(_plant_arm(stop)))
+    res = simulate(build_system(_plant_arm(stop)), solver=solver)
     # reference: the CS FMUs (embedded Dormand-Prince) coupled every h in a Python loop
     n = round(stop / h)
     every = round(1e-3 / h)

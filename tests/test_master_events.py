@@ -7,8 +7,10 @@
   the first sample at or after the change;
 - the loader's errors for bad events (fixed parameter, input, time outside the run, ...);
 - the speed options (orchestrator.master.OPTIONS) against the same closed forms, each option
-  alone and all together, and their counters: one solver restart per changed sample at
-  most, none when the controller's output does not change, Jacobians reused.
+  alone and all together, and their counters (CVODE): one solver restart per changed sample
+  at most, none when the controller's output does not change, Jacobians reused; with the
+  Rosenbrock-W solvers no event iteration after a sample that changed only continuous
+  inputs.
 
 Test FMUs are built here with codegen (as in tests/test_master.py).
 """
@@ -225,7 +227,7 @@ def test_options_keep_the_coupled_linear_closed_form(fmus: dict, options: int) -
         "connections": [{"from": "A.x", "to": "B.u"}, {"from": "B.y", "to": "A.u"}],
         "record": {"variables": ["A.x", "B.x"]},
     }
-    res = simulate(build_system(sysd), options=options)
+    res = simulate(build_system(sysd), options=options, solver="cvode")
     mat = np.array([[-a1, b1], [b2, -a2]])
     ref = np.array([scipy.linalg.expm(mat * t) @ np.array([1.0, -0.5]) for t in res.time])
     np.testing.assert_allclose(res["A.x"], ref[:, 0], atol=1e-7)
@@ -234,7 +236,7 @@ def test_options_keep_the_coupled_linear_closed_form(fmus: dict, options: int) -
 
 @pytest.mark.parametrize("options", _OPTION_SETS)
 def test_options_keep_the_sampled_closed_form(fmus: dict, options: int) -> None:
-    res = simulate(build_system(_sampled(fmus, 1.2, [])), options=options)
+    res = simulate(build_system(_sampled(fmus, 1.2, [])), options=options, solver="cvode")
     n = len(res.time)
     x, u = _discrete(n, 1.2, np.full(n, 0.3))
     np.testing.assert_allclose(res["plant.x"], x, atol=1e-8)
@@ -253,13 +255,37 @@ def test_options_keep_the_sampled_closed_form(fmus: dict, options: int) -> None:
 def test_unchanged_controller_output_needs_no_restart(fmus: dict) -> None:
     """K = 0: the controller's output never changes, so with merge_events the plant is
     integrated in one piece (the closed form is the free decay x0 e^{-a t})."""
-    plain = simulate(build_system(_sampled(fmus, 0.0, [])), options=0)
-    fast = simulate(build_system(_sampled(fmus, 0.0, [])))
+    plain = simulate(build_system(_sampled(fmus, 0.0, [])), options=0, solver="cvode")
+    fast = simulate(build_system(_sampled(fmus, 0.0, [])), solver="cvode")
     for res in (plain, fast):
         np.testing.assert_allclose(res["plant.x"], np.exp(-0.8 * res.time), atol=1e-8)
     assert fast.stats["solver_restarts"] == 0 and fast.stats["event_iterations"] == 1
     assert plain.stats["solver_restarts"] >= 2 * (plain.stats["cs_steps"] - 1)
     assert fast.stats["rhs_evaluations"] < plain.stats["rhs_evaluations"] / 3
+
+
+@pytest.mark.parametrize("solver", ["ros34pw2", "ros23"])
+@pytest.mark.parametrize("options", [0, ALL_OPTIONS])
+def test_rosenbrock_sampled_closed_form_and_skipped_iterations(fmus: dict, solver: str,
+                                                              options: int) -> None:
+    """The one-step solvers on the sampled closed form; with continuous_inputs (in
+    ALL_OPTIONS) a sample that changes only the continuous input u needs no event
+    iteration, without it each changed sample has one."""
+    system = build_system(_sampled(fmus, 1.2, []))
+    assert system.integrator == "ros23"            # "auto" with a sampled CS FMU
+    res = simulate(system, options=options, solver=solver)
+    n = len(res.time)
+    x, u = _discrete(n, 1.2, np.full(n, 0.3))
+    np.testing.assert_allclose(res["plant.x"], x, atol=1e-8)
+    np.testing.assert_allclose(res["ctrl.u"], u, atol=1e-8)
+    st = res.stats
+    assert st["solver_restarts"] == 0
+    if options & OPTIONS["continuous_inputs"]:
+        assert st["skipped_event_iterations"] >= st["cs_steps"] - 2
+        assert st["event_iterations"] <= 2
+    else:
+        assert st["skipped_event_iterations"] == 0
+        assert st["event_iterations"] >= st["cs_steps"] - 1
 
 
 def test_payload_change_of_the_exoskeleton_plant() -> None:

@@ -79,6 +79,7 @@ typedef struct {
     const size_t *derivative_index;    /* r-index of each state derivative */
     size_t n_event_indicators;
     const size_t *event_indicator_index; /* r-index of each event indicator variable */
+    const double *state_nominal;       /* nominal of each state (NULL: all 1) */
     /* r-indices of the runtime's own Co-Simulation solver parameters (appended to every
        manifest by codegen): relative tolerance, absolute tolerance, maximum step. */
     size_t idx_cs_rtol, idx_cs_atol, idx_cs_max_step;

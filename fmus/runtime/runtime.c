@@ -889,7 +889,7 @@ RtStatus rt_get_nominals(RtInstance *I, const char *fn, double nom[], size_t nx)
     size_t j;
     if (require_me(I, fn) || rt_check_state(I, fn, RT_S_INST | S_ME_GET)) return RT_ERROR;
     if (check_count(I, fn, nom, nx, MI->n_states, "continuous states")) return RT_ERROR;
-    for (j = 0; j < nx; j++) nom[j] = 1.0;
+    for (j = 0; j < nx; j++) nom[j] = MI->state_nominal ? MI->state_nominal[j] : 1.0;
     return RT_OK;
 }
 

@@ -39,8 +39,9 @@
  *    callback) is kept across the solver restarts at the samples while it is younger than 50
  *    steps, as CVODE keeps it between its own re-evaluations (msbj); a convergence failure
  *    after a restart makes a fresh one;
- *  - OPT_INIT_STEP: after a restart the first step is the largest step of the previous
- *    segment (CVodeSetInitStep) instead of CVODE's initial-step estimate (which costs RHS
+ *  - OPT_INIT_STEP: after a restart at a sample or time event (not a state or step event,
+ *    where the FMU may re-initialise its states) the first step is the largest step of the
+ *    previous segment (CVodeSetInitStep) instead of CVODE's initial-step estimate (which costs RHS
  *    evaluations; the first accepted step of the previous segment as the start was tried
  *    too: it is small, the step-size growth limit keeps the whole segment small, twice the
  *    steps).
@@ -49,6 +50,20 @@
  * ARKODE's ESDIRK 3(2) (ARK324L2SA, one-step, so nothing to rebuild after a restart; with the
  * same Jacobian reuse): 1.6 steps per sample but 18-19 RHS evaluations (Newton on three
  * implicit stages), no faster than the BDF path here (22-27x vs 27-31x CPU time).
+ *
+ * Solvers (exo_master_set_solver): CVODE (above), or a one-step Rosenbrock-W method
+ * (rosw.c: ROS34PW2, order 3, or the ode23s pair, order 2) for systems with sampled
+ * controllers: it carries nothing across the jumps of the held controller outputs but its
+ * step size, so nothing restarts at a sample; the difference-quotient Jacobian is reused
+ * across samples (W-methods keep their order with any matrix) and remade when a step is
+ * rejected with an old one; output instants inside a segment end a step (no interpolant);
+ * state events are located inside an accepted step by the Illinois method on re-steps from
+ * its start.  OPT_CONT_INPUTS (with a Rosenbrock-W solver): after a sample that changed only
+ * continuous-time Real inputs of the ME FMUs, no event iteration (FMI 2.0 allows setting
+ * them in continuous-time mode) unless an event indicator changed sign through the new
+ * inputs.  Absolute tolerances are atol times each state's nominal (both solvers).
+ * Measured on thesis.admittance_constant (bench/bench_master.py): CVODE 4 steps and a
+ * restart per 1 ms sample, ~40x real time; ode23s 1.3 steps, ~170x.
  *
  * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
  * input port writes slot + signal table + noise table to an FMU input.  The continuous
@@ -65,6 +80,7 @@
 #include <string.h>
 
 #include "fmi2FunctionTypes.h"
+#include "rosw.h"
 
 #include <cvode/cvode.h>
 #include <nvector/nvector_serial.h>
@@ -84,8 +100,10 @@ enum {
     OPT_MERGE_EVENTS = 4,
     OPT_JAC_CACHE = 8,
     OPT_INIT_STEP = 16,
-    OPT_ALL = 31
+    OPT_CONT_INPUTS = 32,
+    OPT_ALL = 63
 };
+enum { SOLVER_CVODE = 0, SOLVER_ROS34PW2 = 1, SOLVER_ROS23 = 2 };
 #define JAC_MAX_AGE 50              /* steps, CVODE's default msbj (CVLS_MSBJ = 51) */
 
 typedef struct {
@@ -105,6 +123,7 @@ typedef struct {
     fmi2SetTimeTYPE *set_time;
     fmi2SetContinuousStatesTYPE *set_states;
     fmi2GetContinuousStatesTYPE *get_states;
+    fmi2GetNominalsOfContinuousStatesTYPE *get_nominals;
     fmi2GetDerivativesTYPE *get_derivatives;
     fmi2GetEventIndicatorsTYPE *get_event_indicators;
     fmi2EnterEventModeTYPE *enter_event_mode;
@@ -161,6 +180,7 @@ typedef struct {
 typedef struct {
     Ref ref;
     int src_slot, table, noise;   /* -1: none */
+    int discrete;                 /* a discrete-time input (set only in event mode) */
 } Port;
 
 typedef struct {
@@ -195,6 +215,7 @@ struct Master {
     int left_limit;               /* ZOH lookups take the left limit (inside a segment) */
     double seg_t0;                /* start of the current segment: the right limit there */
     int opt;                      /* OPT_* bits */
+    int solver;                   /* SOLVER_*: CVODE (BDF) or a Rosenbrock-W method */
     int me_continuous;            /* the ME FMUs are in continuous-time mode: Integer and
                                      Boolean (discrete) inputs may not be set, they change
                                      only in the event iterations */
@@ -212,9 +233,13 @@ struct Master {
     int jac_valid;
     long long jac_age;            /* accepted steps since the cached Jacobian was made */
     double *jac_tmp;
+    Rosw *rosw;                   /* SOLVER_ROSW */
+    double *f0;                   /* f(t, x) at the start of a ROSW step */
+    double *g_old, *g_new;        /* event indicators at the last accepted point, trial */
+    double *x_save;               /* ROSW: the step's start while a root is located */
     long long n_rhs, n_roots_calls, n_steps, n_state_events, n_step_events, n_time_events,
         n_cs_steps, n_reinit, n_jac, n_jac_reused, n_event_iterations, n_param_events_done,
-        n_err_fails, n_conv_fails;
+        n_err_fails, n_conv_fails, n_skipped_iterations;
 };
 
 typedef struct Master Master;
@@ -289,6 +314,18 @@ EXO_API Master *exo_master_new(void)
 EXO_API void exo_master_set_options(Master *m, int options)
 {
     m->opt = options & OPT_ALL;
+}
+
+/* SOLVER_CVODE (default), SOLVER_ROS34PW2 or SOLVER_ROS23; -1 for an unknown solver. */
+EXO_API int exo_master_set_solver(Master *m, int solver)
+{
+    if (solver != SOLVER_CVODE && solver != SOLVER_ROS34PW2 && solver != SOLVER_ROS23) {
+        set_error(m, "unknown solver %d (0: CVODE, 1: Rosenbrock-W ROS34PW2, 2: ROS23)",
+                  solver);
+        return -1;
+    }
+    m->solver = solver;
+    return 0;
 }
 
 EXO_API const char *exo_master_error(const Master *m)
@@ -394,7 +431,20 @@ EXO_API int exo_master_add_port(Master *m, int fmu, int type, unsigned vr, int s
     p->src_slot = src_slot;
     p->table = table;
     p->noise = noise;
+    p->discrete = type != TYPE_REAL;
     return (int)m->n_ports++;
+}
+
+/* Mark a Real input port as discrete-time (variability "discrete"): an ME FMU takes a new
+   value only in event mode, so a change of it after a CS sample needs an event iteration. */
+EXO_API int exo_master_set_port_discrete(Master *m, int port)
+{
+    if (port < 0 || (size_t)port >= m->n_ports) {
+        set_error(m, "no port %d", port);
+        return -1;
+    }
+    m->ports[port].discrete = 1;
+    return 0;
 }
 
 EXO_API int exo_master_set_schedule(Master *m, const int *ops, size_t n)
@@ -549,8 +599,7 @@ static int write_port(Master *m, int port, double t)
 {
     const Port *p = &m->ports[port];
     double v;
-    if (m->me_continuous && p->ref.type != TYPE_REAL &&
-        m->fmus[p->ref.fmu].kind == KIND_ME) return 0;
+    if (m->me_continuous && p->discrete && m->fmus[p->ref.fmu].kind == KIND_ME) return 0;
     v = port_value(m, p, t);
     if ((m->opt & OPT_CACHE) && m->port_known[port] && m->port_last[port] == v) return 0;
     if (write_value(m, &p->ref, v, t)) return -1;
@@ -604,13 +653,12 @@ static int set_continuous(Master *m, double t, const double *x)
 
 /* ---- CVODE callbacks ------------------------------------------------------------------- */
 
-static int rhs(realtype t, N_Vector y, N_Vector ydot, void *user)
+/* The joint right-hand side and event indicators at (t, x) (both solvers). */
+static int eval_rhs(Master *m, double t, const double *x, double *dx)
 {
-    Master *m = (Master *)user;
-    double *dx = N_VGetArrayPointer(ydot);
     size_t i;
     m->n_rhs++;
-    if (set_continuous(m, t, N_VGetArrayPointer(y))) return -1;
+    if (set_continuous(m, t, x)) return -1;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME || !f->nx) continue;
@@ -619,18 +667,33 @@ static int rhs(realtype t, N_Vector y, N_Vector ydot, void *user)
     return 0;
 }
 
-static int roots(realtype t, N_Vector y, realtype *g, void *user)
+static int eval_roots(Master *m, double t, const double *x, double *g)
 {
-    Master *m = (Master *)user;
     size_t i;
     m->n_roots_calls++;
-    if (set_continuous(m, t, N_VGetArrayPointer(y))) return -1;
+    if (set_continuous(m, t, x)) return -1;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME || !f->nz) continue;
         CHECK(f, f->api.get_event_indicators(f->c, g + f->z_off, f->nz), t);
     }
     return 0;
+}
+
+static int rhs(realtype t, N_Vector y, N_Vector ydot, void *user)
+{
+    return eval_rhs((Master *)user, t, N_VGetArrayPointer(y), N_VGetArrayPointer(ydot));
+}
+
+static int roots(realtype t, N_Vector y, realtype *g, void *user)
+{
+    return eval_roots((Master *)user, t, N_VGetArrayPointer(y), g);
+}
+
+/* ROSW: the right-hand side counts as RHS evaluations in the master's statistics. */
+static int rosw_rhs(double t, const double *y, double *ydot, void *user)
+{
+    return eval_rhs((Master *)user, t, y, ydot);
 }
 
 /*
@@ -739,6 +802,7 @@ static int load_fmu(Master *m, Fmu *f)
         LOAD(set_time, "fmi2SetTime");
         LOAD(set_states, "fmi2SetContinuousStates");
         LOAD(get_states, "fmi2GetContinuousStates");
+        LOAD(get_nominals, "fmi2GetNominalsOfContinuousStates");
         LOAD(get_derivatives, "fmi2GetDerivatives");
         LOAD(get_event_indicators, "fmi2GetEventIndicators");
         LOAD(enter_event_mode, "fmi2EnterEventMode");
@@ -830,6 +894,7 @@ static int apply_param_events(Master *m, double t, double eps, int kind)
         e->done = 1;
         m->n_param_events_done++;
         m->jac_valid = 0;             /* the model changed: no Jacobian from before */
+        if (m->rosw) rosw_invalidate_jacobian(m->rosw);
     }
     return 0;
 }
@@ -932,9 +997,10 @@ static void solver_free(Solver *s)
 }
 
 static int solver_new(Master *m, Solver *s, double t0, const double *x0, double rtol,
-                      double atol, double max_step)
+                      const double *atol, double max_step)
 {
     size_t i;
+    N_Vector av = NULL;
     if (SUNContext_Create(NULL, &s->ctx)) goto fail;
     s->y = N_VNew_Serial((sunindextype)m->nx, s->ctx);
     if (!s->y) goto fail;
@@ -944,7 +1010,12 @@ static int solver_new(Master *m, Solver *s, double t0, const double *x0, double 
     if (CVodeSetErrHandlerFn(s->cvode, cvode_error, m)) goto fail;
     if (CVodeInit(s->cvode, rhs, t0, s->y)) goto fail;
     if (CVodeSetUserData(s->cvode, m)) goto fail;
-    if (CVodeSStolerances(s->cvode, rtol, atol)) goto fail;
+    av = N_VNew_Serial((sunindextype)m->nx, s->ctx);
+    if (!av) goto fail;
+    for (i = 0; i < m->nx; ++i) NV_Ith_S(av, i) = atol[i];
+    if (CVodeSVtolerances(s->cvode, rtol, av)) goto fail;     /* CVODE copies it */
+    N_VDestroy(av);
+    av = NULL;
     s->A = SUNDenseMatrix((sunindextype)m->nx, (sunindextype)m->nx, s->ctx);
     if (!s->A) goto fail;
     s->LS = SUNLinSol_Dense(s->y, s->A, s->ctx);
@@ -957,6 +1028,7 @@ static int solver_new(Master *m, Solver *s, double t0, const double *x0, double 
     m->cvode = s->cvode;
     return 0;
 fail:
+    if (av) N_VDestroy(av);
     if (m->error[0] == '\0') set_error(m, "CVODE could not be set up (%zu states)", m->nx);
     return -1;
 }
@@ -988,6 +1060,132 @@ static int solver_restart(Master *m, Solver *s, double t, const double *x, doubl
     return 0;
 }
 
+/* ---- the Rosenbrock-W path (SOLVER_ROSW) ---------------------------------------------- */
+
+/* FMI 2.0 state events: an indicator's event is a change of (z > 0). */
+static int crossed(const double *a, const double *b, size_t n)
+{
+    size_t i;
+    for (i = 0; i < n; ++i)
+        if ((a[i] > 0.0) != (b[i] > 0.0)) return 1;
+    return 0;
+}
+
+/*
+ * Locate the first state event inside the accepted ROSW step (t, x_save) -> (t + h, x) whose
+ * end indicators g_new differ in sign from g_old: the Illinois variant of the secant method
+ * on the indicator that crosses first, each trial point t + tau computed by a step of size
+ * tau from the step's start with the same method (so the state at the event has the
+ * method's accuracy; no interpolant is involved).  Until the bracket is narrower than
+ * 100 eps (|t| + h) (CVODE's root tolerance).  On return x, g_new and *tau_out are those of
+ * the bracket's right end (the first point where the sign has changed).
+ */
+static int rosw_locate(Master *m, double t, double h, double *x, double *tau_out)
+{
+    const size_t nz = m->nz, nx = m->nx;
+    double lo = 0.0, hi = h, scale_lo = 1.0, scale_hi = 1.0;
+    const double ttol = 100.0 * 2.220446049250313e-16 * (fabs(t) + fabs(h));
+    double *g_lo = m->g_old, *g_hi = m->g_new;
+    double *g_mid = (double *)malloc(nz * sizeof(double));
+    double *g_lo_copy = (double *)malloc(nz * sizeof(double));
+    double *x_hi = (double *)malloc(nx * sizeof(double));
+    int last_side = 0, iter;
+    size_t i;
+    if (!g_mid || !g_lo_copy || !x_hi) {
+        free(g_mid);
+        free(g_lo_copy);
+        free(x_hi);
+        set_error(m, "out of memory");
+        return -1;
+    }
+    memcpy(g_lo_copy, g_lo, nz * sizeof(double));   /* g_old is the caller's: keep it */
+    g_lo = g_lo_copy;
+    memcpy(x_hi, x, nx * sizeof(double));
+    for (iter = 0; iter < 200 && hi - lo > ttol; ++iter) {
+        double tau = hi, err = 0.0;
+        /* the secant point of each indicator that changes sign; the earliest one */
+        for (i = 0; i < nz; ++i) {
+            if ((g_lo[i] > 0.0) == (g_hi[i] > 0.0)) continue;
+            {
+                const double a = scale_lo * g_lo[i], b = scale_hi * g_hi[i];
+                const double ti = a != b ? lo + (hi - lo) * a / (a - b) : 0.5 * (lo + hi);
+                if (ti < tau) tau = ti;
+            }
+        }
+        /* keep the trial well inside the bracket */
+        {
+            const double w = hi - lo, margin = 0.5 * ttol > 0.01 * w ? 0.5 * ttol : 0.01 * w;
+            if (tau < lo + margin) tau = lo + margin;
+            if (tau > hi - margin) tau = hi - margin;
+        }
+        if (rosw_attempt(m->rosw, rosw_rhs, m, t, m->x_save, m->f0, tau, &err) < 0) {
+            free(g_mid);
+            free(g_lo_copy);
+            free(x_hi);
+            return -1;
+        }
+        if (eval_roots(m, t + tau, m->rosw->ynew, g_mid)) {
+            free(g_mid);
+            free(g_lo_copy);
+            free(x_hi);
+            return -1;
+        }
+        if (crossed(g_lo, g_mid, nz)) {
+            hi = tau;
+            memcpy(g_hi, g_mid, nz * sizeof(double));
+            memcpy(x_hi, m->rosw->ynew, nx * sizeof(double));
+            scale_hi = 1.0;
+            if (last_side == 1) scale_lo *= 0.5;     /* Illinois: the same end kept twice */
+            last_side = 1;
+        } else {
+            lo = tau;
+            memcpy(g_lo, g_mid, nz * sizeof(double));
+            scale_lo = 1.0;
+            if (last_side == -1) scale_hi *= 0.5;
+            last_side = -1;
+        }
+    }
+    memcpy(x, x_hi, nx * sizeof(double));
+    *tau_out = hi;
+    free(g_mid);
+    free(g_lo_copy);
+    free(x_hi);
+    return 0;
+}
+
+/*
+ * After a CS sample changed held values (OPT_CONT_INPUTS, ROSW): when every changed value
+ * the ME FMUs see is a continuous-time Real input, FMI 2.0 lets the master set it in
+ * continuous-time mode; an event iteration is needed only when a discrete-time input
+ * changed or an event indicator changed its sign through the new inputs (*need_event).
+ * Otherwise the inputs are set and g_old becomes the indicators with them.
+ */
+static int sample_needs_event(Master *m, double t, const double *x, int *need_event)
+{
+    size_t p;
+    *need_event = 0;
+    for (p = 0; p < m->n_ports; ++p) {
+        const Port *port = &m->ports[p];
+        if (!port->discrete || m->fmus[port->ref.fmu].kind != KIND_ME) continue;
+        if (!m->port_known[p] || m->port_last[p] != port_value(m, port, t)) {
+            *need_event = 1;
+            return 0;
+        }
+    }
+    m->cont_valid = 0;                /* write the new inputs */
+    if (m->nz) {
+        if (eval_roots(m, t, x, m->g_new)) return -1;
+        if (crossed(m->g_old, m->g_new, m->nz)) {
+            *need_event = 1;
+            return 0;
+        }
+        memcpy(m->g_old, m->g_new, m->nz * sizeof(double));
+    } else if (set_continuous(m, t, x)) {
+        return -1;
+    }
+    return 0;
+}
+
 /* Next ZOH breakpoint strictly after t (advances the cursor past times <= t). */
 static double next_table_event(Master *m, double t, double eps)
 {
@@ -997,11 +1195,12 @@ static double next_table_event(Master *m, double t, double eps)
 }
 
 /*
- * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (16
+ * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (17
  * numbers): rows written, RHS evaluations, CVODE steps, state events, step events, time
  * events, CS steps, solver restarts, root-function evaluations, final time, Jacobian
  * evaluations, Jacobian reuses after a restart, ME event iterations, parameter changes,
- * error-test failures, nonlinear-solver convergence failures.
+ * error-test failures (ROSW: rejected steps), nonlinear-solver convergence failures, event
+ * iterations skipped after CS samples (OPT_CONT_INPUTS).
  * Returns 0, or -1 with exo_master_error() set.
  */
 EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, double rtol,
@@ -1009,7 +1208,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
                            double *stats)
 {
     Solver s;
-    double *x = NULL, *xtmp = NULL;
+    double *x = NULL, *xtmp = NULL, *atol_v = NULL;
     size_t i, row = 0;
     double t = t0;
     int rc = -1, terminate = 0;
@@ -1024,7 +1223,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     m->n_rhs = m->n_roots_calls = m->n_steps = m->n_state_events = m->n_step_events = 0;
     m->n_time_events = m->n_cs_steps = m->n_reinit = 0;
     m->n_jac = m->n_jac_reused = m->n_event_iterations = m->n_param_events_done = 0;
-    m->n_err_fails = m->n_conv_fails = 0;
+    m->n_err_fails = m->n_conv_fails = m->n_skipped_iterations = 0;
     m->event_cursor = 0;
     m->left_limit = 0;
     m->seg_t0 = t0;
@@ -1056,6 +1255,14 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     free(m->port_last);
     free(m->port_known);
     free(m->jac_cache);
+    free(m->f0);
+    free(m->g_old);
+    free(m->g_new);
+    free(m->x_save);
+    m->f0 = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    m->x_save = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    m->g_old = (double *)calloc(m->nz ? m->nz : 1, sizeof(double));
+    m->g_new = (double *)calloc(m->nz ? m->nz : 1, sizeof(double));
     m->slot_value = (double *)calloc(m->n_slots ? m->n_slots : 1, sizeof(double));
     m->cont_x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
     m->port_last = (double *)calloc(m->n_ports ? m->n_ports : 1, sizeof(double));
@@ -1064,7 +1271,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
     xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
     if (!m->slot_value || !m->cont_x || !m->port_last || !m->port_known || !m->jac_cache ||
-        !x || !xtmp) {
+        !x || !xtmp || !m->f0 || !m->x_save || !m->g_old || !m->g_new) {
         set_error(m, "out of memory");
         goto done;
     }
@@ -1100,8 +1307,38 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     for (i = 0; i < m->n_fmus; ++i) any_me |= m->fmus[i].kind == KIND_ME;
     if (any_me && me_event_iteration(m, t0, x, 0, &terminate)) goto done;
     if (!any_me && run_schedule(m, t0)) goto done;
+    /* absolute tolerances: atol times the nominal of each state (as FMPy and other FMI
+       tools scale them), so a motor speed of a few hundred rad/s and a link angle of a
+       fraction of a rad are integrated to the same relative accuracy */
     if (m->nx) {
-        if (solver_new(m, &s, t0, x, rtol, atol, max_step)) goto done;
+        atol_v = (double *)malloc(m->nx * sizeof(double));
+        if (!atol_v) {
+            set_error(m, "out of memory");
+            goto done;
+        }
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            size_t j;
+            if (f->kind != KIND_ME || !f->nx) continue;
+            if (check(m, f, f->api.get_nominals(f->c, atol_v + f->x_off, f->nx),
+                      "fmi2GetNominalsOfContinuousStates", t0)) goto done;
+            for (j = 0; j < f->nx; ++j) {
+                const double nom = fabs(atol_v[f->x_off + j]);
+                atol_v[f->x_off + j] = atol * (nom > 0.0 && isfinite(nom) ? nom : 1.0);
+            }
+        }
+    }
+    if (m->nx && m->solver != SOLVER_CVODE) {
+        m->rosw = rosw_new(m->nx, m->solver == SOLVER_ROS23 ? &ROSW_ROS23 : &ROSW_ROS34PW2,
+                           rtol, atol, max_step);
+        if (!m->rosw) {
+            set_error(m, "out of memory (Rosenbrock-W solver, %zu states)", m->nx);
+            goto done;
+        }
+        memcpy(m->rosw->atol_v, atol_v, m->nx * sizeof(double));
+        if (m->nz && eval_roots(m, t0, x, m->g_old)) goto done;
+    } else if (m->nx) {
+        if (solver_new(m, &s, t0, x, rtol, atol_v, max_step)) goto done;
         s_ytmp = N_VMake_Serial((sunindextype)m->nx, xtmp, s.ctx);
         if (!s_ytmp) goto done;
     }
@@ -1140,12 +1377,21 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
             /* the held outputs changed: an event for the ME FMUs (with OPT_MERGE_EVENTS
                none when no held value changed and the FMUs' states are all integrated) */
             if (any_me && (changed || !(m->opt & OPT_MERGE_EVENTS) || !m->nx)) {
-                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
-                if (m->nx) {
+                int need_event = 1;
+                if (m->rosw && changed && (m->opt & OPT_CONT_INPUTS) &&
+                    (m->opt & OPT_MERGE_EVENTS) && m->me_continuous &&
+                    sample_needs_event(m, t, x, &need_event)) goto done;
+                if (need_event) {
+                    if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+                    if (m->rosw && m->nz && eval_roots(m, t, x, m->g_old)) goto done;
+                } else {
+                    m->n_skipped_iterations++;
+                }
+                if (m->nx && !m->rosw) {
                     if (solver_restart(m, &s, t, x, h_seg_max)) goto done;
                     h_seg_max = 0.0;
-                    m->seg_t0 = t;
                 }
+                if (m->nx) m->seg_t0 = t;
             }
         }
 
@@ -1201,6 +1447,78 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
             m->seg_t0 = t;
             m->n_time_events++;
             if (any_me && me_event_iteration(m, t, x, 1, &terminate)) goto done;
+        } else if (m->rosw) {
+            /* one-step Rosenbrock-W steps to t_next; an output instant inside ends a step
+               (there is no interpolant), state events are located inside the step */
+            int state_event = 0, step_event = 0, time_event = 0;
+            const size_t nxb = m->nx * sizeof(double);
+            for (;;) {
+                double t_lim = t_next, h_taken = 0.0, t_new;
+                if (row < rows) {
+                    t_out = t0 + (double)row * dt_out;
+                    if (t_out > t + eps && t_out < t_next - eps) t_lim = t_out;
+                }
+                m->left_limit = 1;
+                if (eval_rhs(m, t, x, m->f0)) goto done;
+                memcpy(m->x_save, x, nxb);
+                if (rosw_step(m->rosw, rosw_rhs, m, t, x, m->f0, t_lim - t, &h_taken)) {
+                    if (m->error[0] == '\0') set_error(m, "%s", m->rosw->error);
+                    {
+                        char buf[ERR_LEN];
+                        snprintf(buf, sizeof buf, "%s", m->error);
+                        snprintf(m->error, sizeof m->error,
+                                 "integration failed at t = %.9g (Rosenbrock-W): %.1900s", t,
+                                 buf);
+                    }
+                    goto done;
+                }
+                t_new = (t_lim - (t + h_taken) <= eps) ? t_lim : t + h_taken;
+                m->n_steps++;
+                if (m->nz) {
+                    if (eval_roots(m, t_new, x, m->g_new)) goto done;
+                    if (crossed(m->g_old, m->g_new, m->nz)) {
+                        double tau = 0.0;
+                        if (rosw_locate(m, t, t_new - t, x, &tau)) goto done;
+                        t_new = t + tau;
+                        state_event = 1;
+                    }
+                    memcpy(m->g_old, m->g_new, m->nz * sizeof(double));
+                }
+                if (set_continuous(m, t_new, x)) goto done;
+                for (i = 0; i < m->n_fmus; ++i) {
+                    Fmu *f = &m->fmus[i];
+                    fmi2Boolean enter = fmi2False, term = fmi2False;
+                    if (f->kind != KIND_ME) continue;
+                    if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter,
+                                                                     &term),
+                              "fmi2CompletedIntegratorStep", t_new)) goto done;
+                    if (enter) step_event = 1;
+                    if (term) terminate = 1;
+                }
+                m->left_limit = 0;
+                if (!state_event && t_new >= t_next - eps) time_event = 1;
+                t = t_new;
+                if (state_event || step_event || time_event || terminate) break;
+                /* an output instant at the end of a step inside the segment */
+                while (row < rows && t0 + (double)row * dt_out <= t + eps) {
+                    m->left_limit = 1;
+                    if (record_row(m, t, out + row * m->n_records)) goto done;
+                    m->left_limit = 0;
+                    row++;
+                }
+            }
+            if (time_event) t = t_next;
+            m->n_state_events += state_event;
+            m->n_step_events += step_event;
+            m->n_time_events += time_event;
+            if (!((m->opt & OPT_MERGE_EVENTS) && time_event && !state_event && !step_event &&
+                  !terminate && t_cs <= t_next && t_other > t_next + eps)) {
+                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+                /* discrete states or parameters may have changed the dynamics */
+                if (state_event || step_event || !(t_cs <= t_next)) rosw_invalidate_jacobian(m->rosw);
+                if (m->nz && eval_roots(m, t, x, m->g_old)) goto done;
+            }
+            m->seg_t0 = t;
         } else {
             realtype tret = t;
             int state_event = 0, step_event = 0, time_event = 0;
@@ -1266,7 +1584,12 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
             if (!((m->opt & OPT_MERGE_EVENTS) && time_event && !state_event && !step_event &&
                   !terminate && t_cs <= t_next && t_other > t_next + eps)) {
                 if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
-                if (solver_restart(m, &s, t, x, h_seg_max)) goto done;
+                /* after a state or step event the FMU may have re-initialised its states
+                   (an impact, a slip): CVODE restarts at order 1 and picks its own first
+                   step; the previous segment's largest step (OPT_INIT_STEP) can be orders
+                   of magnitude too long there and ends in repeated error-test failures */
+                if (solver_restart(m, &s, t, x,
+                                   state_event || step_event ? 0.0 : h_seg_max)) goto done;
                 h_seg_max = 0.0;
                 m->seg_t0 = t;
             } else {
@@ -1284,6 +1607,10 @@ done:
         m->n_jac += nje;
     }
     if (s.cvode) solver_counters(m, s.cvode);
+    if (m->rosw) {
+        m->n_jac += m->rosw->n_jac;
+        m->n_err_fails += m->rosw->n_rejected;
+    }
     if (stats) {
         stats[0] = (double)row;
         stats[1] = (double)m->n_rhs;
@@ -1301,7 +1628,10 @@ done:
         stats[13] = (double)m->n_param_events_done;
         stats[14] = (double)m->n_err_fails;
         stats[15] = (double)m->n_conv_fails;
+        stats[16] = (double)m->n_skipped_iterations;
     }
+    rosw_free(m->rosw);
+    m->rosw = NULL;
     if (s_ytmp) N_VDestroy(s_ytmp);
     solver_free(&s);
     m->cvode = NULL;
@@ -1316,6 +1646,7 @@ done:
     }
     free(x);
     free(xtmp);
+    free(atol_v);
     return rc;
 }
 
@@ -1346,5 +1677,9 @@ EXO_API void exo_master_free(Master *m)
     free(m->port_last);
     free(m->port_known);
     free(m->jac_cache);
+    free(m->f0);
+    free(m->g_old);
+    free(m->g_new);
+    free(m->x_save);
     free(m);
 }
