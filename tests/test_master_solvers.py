@@ -74,12 +74,13 @@ def test_ros34pw2_coefficients_satisfy_the_w_method_order_conditions() -> None:
         assert abs(r) <= 1.0 + 1e-12                   # A-stable on these points
 
 
-def _ode23s_step(z: complex, d: float, e32: float) -> complex:
-    """One ode23s step on y' = lambda y (h lambda = z, exact J, y = 1): y_new."""
-    lam_h = z
-    w = 1.0 - d * lam_h
-    k1 = lam_h / w                                     # h k1
-    f1 = lam_h * (1.0 + 0.5 * k1)                      # h f(y + h/2 k1)
+def _ode23s_step(z: complex, d: float, za: complex | None = None) -> complex:
+    """One ode23s step on y' = lambda y from y = 1 (h lambda = z) with h times the matrix of
+    W equal to za (the exact Jacobian when None, any other value tests the W property)."""
+    za = z if za is None else za
+    w = 1.0 - d * za
+    k1 = z / w                                         # h k1 (f = lambda y)
+    f1 = z * (1.0 + 0.5 * k1)                          # h f(y + h/2 k1)
     k2 = (f1 - k1) / w + k1
     return 1.0 + k2
 
@@ -90,13 +91,14 @@ def test_ros23_constants_and_stability() -> None:
     e32 = float(re.search(r"#define ROS23_E32 ([\d.]+)", text).group(1))
     assert d == pytest.approx(1.0 / (2.0 + math.sqrt(2.0)), rel=1e-15)
     assert e32 == pytest.approx(6.0 + math.sqrt(2.0), rel=1e-15)
-    # order 2: R(z) = e^z + O(z^3)
-    for z in (1e-2, 1e-3):
-        assert abs(_ode23s_step(z, d, e32) - math.exp(z)) < 0.5 * z**3
-    assert abs(_ode23s_step(-1e9, d, e32)) < 1e-8     # L-stable
-    # W-method of order 2 written in stage form: alpha_21 = 1/2, gamma_21 = -d, b = (0, 1)
-    b, a2, g2 = np.array([0.0, 1.0]), 0.5, -d + d
-    assert b.sum() == 1.0 and b[1] * a2 == 0.5 and b[1] * g2 == 0.0
+    # order 2: y_new = e^z + O(z^3), with the exact Jacobian and with another matrix in W
+    for za_factor in (None, 3.0, -2.0):
+        for z in (1e-2, 1e-3):
+            za = None if za_factor is None else za_factor * z
+            assert abs(_ode23s_step(z, d, za) - math.exp(z)) < 2.0 * z**3
+        if za_factor is not None:                      # and it is not of order 3
+            assert abs(_ode23s_step(1e-2, d, za_factor * 1e-2) - math.exp(1e-2)) > 1e-8
+    assert abs(_ode23s_step(-1e9, d)) < 1e-8          # L-stable
 
 
 # ---------------------------------------------------------------------------------------

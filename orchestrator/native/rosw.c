@@ -70,7 +70,7 @@ Rosw *rosw_new(size_t n, const RoswTableau *tab, double rtol, double atol, doubl
     r->J = (double *)calloc(n * n, sizeof(double));
     r->W = (double *)calloc(n * n, sizeof(double));
     r->Jcol = (double **)calloc(n, sizeof(double *));
-    r->piv = (sunindextype *)calloc(n, sizeof(sunindextype));
+    r->piv = (size_t *)calloc(n, sizeof(size_t));
     r->ft = (double *)calloc(n, sizeof(double));
     r->ystage = (double *)calloc(n, sizeof(double));
     r->fstage = (double *)calloc(n, sizeof(double));
@@ -200,7 +200,7 @@ static int factor(Rosw *r, double h)
                 big = fabs(W[i * n + k]);
                 p = i;
             }
-        r->piv[k] = (sunindextype)p;
+        r->piv[k] = p;
         if (!(big > 0.0)) {
             r->W_h = 0.0;
             return -1;                /* singular: the caller shrinks the step */
@@ -229,7 +229,7 @@ static void solve(const Rosw *r, double *b)
     const double *W = r->W;
     size_t i, j, k;
     for (k = 0; k < n; ++k) {
-        const size_t p = (size_t)r->piv[k];
+        const size_t p = r->piv[k];
         if (p != k) {
             const double tmp = b[k];
             b[k] = b[p];

@@ -29,8 +29,6 @@
 
 #include <stddef.h>
 
-#include <sundials/sundials_types.h>
-
 #define ROSW_STAGES 4
 
 /* Right-hand side f(t, y) -> ydot; returns 0, or < 0 for an unrecoverable error. */
@@ -80,7 +78,7 @@ typedef struct {
     int jac_valid;
     long jac_age;                             /* accepted steps since J was made */
     double *W;                                /* LU factors of W, row-major */
-    sunindextype *piv;
+    size_t *piv;                              /* row interchanges of the factors */
     double W_h;                               /* h the factors belong to (0: none) */
     /* work */
     double *k[ROSW_STAGES], *ystage, *fstage, *acc, *err, *ynew, *wt;
