@@ -26,8 +26,7 @@ STATE_ORDER = ("omega_p", "theta_p", "omega_m", "theta_m")
 GAIN_NAMES = ("K1", "K2", "K3", "K4")
 OUTPUTS = {"current": "GAINSCHED_OUTPUT_CURRENT", "motor_torque": "GAINSCHED_OUTPUT_MOTOR_TORQUE"}
 FEEDFORWARDS = {"none": "GAINSCHED_FF_NONE", "appendix_c": "GAINSCHED_FF_APPENDIX_C"}
-MAX_TERMS = 36  # GAINSCHED_MAX_TERMS in gainsched.h
-MAX_POWER = 7   # powers 0..7 are tabulated in gainsched.c
+MAX_POWER = 7   # powers 0..7 of x and of y (GAINSCHED_MAX_POWER - 1 in gainsched.h)
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
@@ -123,8 +122,6 @@ def _parse_gain(t: dict, index: int, where: str) -> Gain:
             raise GainSetError(f"{w}: power ({px}, {py}) outside 0..{MAX_POWER}")
     if len(set(terms)) != len(terms):
         raise GainSetError(f"{w}: repeated monomial in 'terms'")
-    if len(terms) > MAX_TERMS:
-        raise GainSetError(f"{w}: {len(terms)} terms, at most {MAX_TERMS}")
     values: list[float] = []
     for i, c in enumerate(coeffs):
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c):
@@ -203,6 +200,19 @@ def _c_string(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
+def horner_layout(g: Gain) -> tuple[int, list[int], list[list[float]]]:
+    """The gain in gainsched_poly's layout: highest power of x, highest power of y per power of
+    x (-1: none), and the dense rows c[i][j] (coefficient of x^i y^j, 0 where absent) up to the
+    highest power of x."""
+    c = [[0.0] * (MAX_POWER + 1) for _ in range(MAX_POWER + 1)]
+    top_y = [-1] * (MAX_POWER + 1)
+    for coeff, (px, py) in zip(g.coefficients, g.terms):   # monomials are unique (parser)
+        c[px][py] = coeff
+        top_y[px] = max(top_y[px], py)
+    top_x = max((px for px, _ in g.terms), default=-1)
+    return top_x, top_y, c[:top_x + 1]
+
+
 def render_header(s: GainSet) -> str:
     guard = f"GAINSET_{s.name.upper()}_H"
     lines = [
@@ -219,16 +229,15 @@ def render_header(s: GainSet) -> str:
         "    {",
     ]
     for g in s.gains:
-        px = ", ".join(str(a) for a, _ in g.terms)
-        py = ", ".join(str(b) for _, b in g.terms)
-        cs = ", ".join(_c_float(c) for c in g.coefficients)
+        top_x, top_y, rows = horner_layout(g)
         lines += [
-            f"        /* {g.name}: multiplies {g.state}, unit {g.unit} */",
-            f"        {{ {len(g.terms)},",
-            f"          {{ {px} }},",
-            f"          {{ {py} }},",
-            f"          {{ {cs} }} }},",
+            f"        /* {g.name}: multiplies {g.state}, unit {g.unit}; c[i][j] of x^i y^j */",
+            f"        {{ {top_x}, {{ {', '.join(str(b) for b in top_y)} }},",
+            "          {",
         ]
+        lines += [f"            {{ {', '.join(_c_float(c) for c in row[:max(1, top + 1)])} }},"
+                  for row, top in zip(rows, top_y)]          # C fills the rest with 0
+        lines += ["          } },"]
     lines += ["    }", "};", "", f"#endif /* {guard} */", ""]
     return "\n".join(lines)
 

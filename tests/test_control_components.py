@@ -193,6 +193,37 @@ def test_c_gains_match_appendix_b_polynomials(x: float, y: float) -> None:
         assert abs(K[i] - ref) <= 2e-6 * scale + 1e-9, (name, K[i], ref)
 
 
+class _Poly(C.Structure):
+    """gainsched_poly of gainsched.h (Horner layout)."""
+    _fields_ = [("top_x", C.c_int8), ("top_y", C.c_int8 * 8), ("c", (C.c_float * 8) * 8)]
+
+
+@pytest.mark.parametrize("terms", [
+    [(0, 0)],
+    [(7, 7), (0, 0)],                                   # highest powers, empty rows between
+    [(3, 1), (1, 4), (1, 0), (0, 2)],                   # gaps in x and in y
+    [(2, 0), (2, 3), (5, 1)],                           # no constant term, rows 0, 1, 3, 4 empty
+    gains.monomials(5, 3),
+])
+def test_sparse_polynomial_in_horner_layout_matches_the_monomial_sum(terms) -> None:
+    rng = np.random.default_rng(len(terms))
+    coeffs = tuple(float(c) for c in rng.uniform(-2.0, 2.0, len(terms)))
+    g = gains.Gain("K1", "omega_p", "-", tuple(terms), coeffs)
+    top_x, top_y, rows = gains.horner_layout(g)
+    p = _Poly()
+    p.top_x = top_x
+    for i in range(8):
+        p.top_y[i] = top_y[i]
+        for j in range(8):
+            p.c[i][j] = rows[i][j] if i < len(rows) else 0.0
+    lib.gainsched_eval_poly.restype = C.c_float
+    lib.gainsched_eval_poly.argtypes = [C.POINTER(_Poly), C.c_float, C.c_float]
+    for x, y in [(0.0, 0.0), (0.7, -1.3), (-1.1, 0.9), (1.05, 1.02)]:
+        ref = g.evaluate(x, y)                            # double, monomial by monomial
+        scale = sum(abs(c) * abs(x) ** a * abs(y) ** b for c, (a, b) in zip(coeffs, terms))
+        assert abs(lib.gainsched_eval_poly(C.byref(p), x, y) - ref) <= 1e-6 * scale + 1e-30
+
+
 def test_gains_clamp_outside_the_domain() -> None:
     ptr = lib.gainsets_find(1)
     K, Kc = cl.farr([0.0] * 4), cl.farr([0.0] * 4)

@@ -3,61 +3,28 @@
 
 #include "ctl_common.h"
 
-#define GAINSCHED_MAX_POWER 8
-
 /* Horner form in two variables: K = sum_i x^i q_i(y), q_i(y) = sum_j c_ij y^j, i.e.
- *   K = (..(q_m x + q_{m-1}) x + ..) x + q_0,   q_i = (..(c_i,n y + c_i,n-1) y + ..) y + c_i0.
- * The terms are scattered into c[px][py] first (integer work only; a repeated monomial is
- * summed).  A full degree-5 polynomial (21 terms, Appendix B) costs 20 multiplies and 20 adds
- * instead of the 56 multiplies and 21 adds of power tables and monomial products; absent terms
- * cost a multiply but no add. */
+ *   K = (..(q_m x + q_{m-1}) x + ..) x + q_0,   q_i = (..(c_i,n y + c_i,n-1) y + ..) y + c_i0,
+ * with the coefficients already in that layout (codegen/gains.py).  A full degree-5 polynomial
+ * (21 terms, Appendix B) costs 20 multiplies and 20 adds instead of the 56 multiplies and 21 adds
+ * of power tables and monomial products, and no branch depends on the data; an absent term inside
+ * a row costs a multiply-add of 0. */
 float gainsched_eval_poly(const gainsched_poly *p, float x, float y)
 {
-    float c[GAINSCHED_MAX_POWER][GAINSCHED_MAX_POWER];
-    uint32_t seen[GAINSCHED_MAX_POWER]; /* bit j of seen[i]: c[i][j] holds a coefficient */
-    int32_t top_y[GAINSCHED_MAX_POWER]; /* highest py present for px = i, -1 if none */
-    int32_t top_x = -1;
     float sum = 0.0f;
-    int32_t i, j, started = 0;
-
-    for (i = 0; i < GAINSCHED_MAX_POWER; ++i) {
-        seen[i] = 0u;
-        top_y[i] = -1;
-    }
-    for (i = 0; i < p->n_terms && i < GAINSCHED_MAX_TERMS; ++i) {
-        const int32_t a = p->px[i];
-        const int32_t b = p->py[i];
-        if (a < 0 || a >= GAINSCHED_MAX_POWER || b < 0 || b >= GAINSCHED_MAX_POWER) {
-            continue; /* codegen rejects such sets; skip defensively */
-        }
-        if (seen[a] & (1u << b)) {
-            c[a][b] += p->coeff[i];
-        } else {
-            c[a][b] = p->coeff[i];
-            seen[a] |= 1u << b;
-        }
-        if (b > top_y[a]) {
-            top_y[a] = b;
-        }
-        if (a > top_x) {
-            top_x = a;
-        }
-    }
+    int32_t i, j;
+    const int32_t top_x = p->top_x < GAINSCHED_MAX_POWER ? p->top_x : GAINSCHED_MAX_POWER - 1;
     for (i = top_x; i >= 0; --i) {
-        if (started) {
-            sum = sum * x;
-        }
-        if (top_y[i] >= 0) {
-            float q = c[i][top_y[i]];
-            for (j = top_y[i] - 1; j >= 0; --j) {
-                q = q * y;
-                if (seen[i] & (1u << j)) {
-                    q = q + c[i][j];
-                }
+        const int32_t top_y = p->top_y[i] < GAINSCHED_MAX_POWER ? p->top_y[i]
+                                                                : GAINSCHED_MAX_POWER - 1;
+        float q = 0.0f;
+        if (top_y >= 0) {
+            q = p->c[i][top_y];
+            for (j = top_y - 1; j >= 0; --j) {
+                q = q * y + p->c[i][j];
             }
-            sum = started ? sum + q : q;
-            started = 1;
         }
+        sum = (i == top_x) ? q : sum * x + q;
     }
     return sum;
 }

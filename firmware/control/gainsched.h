@@ -7,7 +7,8 @@
  * Each gain K_i is a 2-D polynomial in x = tau_pay_hat [N m] and y = K_vsm_hat [N m/rad]:
  *   K_i = sum_j c_j x^px_j y^py_j  (monomials listed explicitly, Appendix B order, see gainsets/).
  * A gain set is DATA: codegen/gains.py turns firmware/control/gainsets/<name>.toml into the
- * const struct of build/gen/control/gainset_<name>.h.
+ * const struct of build/gen/control/gainset_<name>.h, each gain already laid out for Horner's
+ * scheme (gainsched_poly), so evaluating it needs no sorting or bookkeeping at run time.
  *
  * Feed-forward (Appendix C code; the steady-state derivation of Eqs. 4.5-4.13):
  *   F = K2 + K4 n (tau_pay/K_vsm + 1) + n beta tau_pay / k_out
@@ -20,7 +21,7 @@
 
 #include <stdint.h>
 
-#define GAINSCHED_MAX_TERMS 36 /* full bivariate polynomial up to total degree 7 */
+#define GAINSCHED_MAX_POWER 8 /* powers 0..7 of x and of y */
 #define GAINSCHED_N_GAINS 4
 
 enum {
@@ -33,11 +34,12 @@ enum {
     GAINSCHED_FF_APPENDIX_C = 1   /* F as above */
 };
 
+/* One gain in the Horner layout of gainsched_eval_poly, written by codegen/gains.py from the
+ * monomial list of the gain-set file:  K = sum_i x^i q_i(y),  q_i(y) = sum_j c[i][j] y^j. */
 typedef struct {
-    int32_t n_terms;
-    int8_t px[GAINSCHED_MAX_TERMS];
-    int8_t py[GAINSCHED_MAX_TERMS];
-    float coeff[GAINSCHED_MAX_TERMS];
+    int8_t top_x;                       /* highest power of x present; -1: K = 0 */
+    int8_t top_y[GAINSCHED_MAX_POWER];  /* per power i of x: highest power of y, -1: none */
+    float c[GAINSCHED_MAX_POWER][GAINSCHED_MAX_POWER]; /* c[i][j] of x^i y^j, 0 when absent */
 } gainsched_poly;
 
 typedef struct {

@@ -262,6 +262,11 @@ static RtStatus fail(const RtInstance *I, const char *fmt, ...)
 static const ModelVariable *find_var(uint32_t vr)
 {
     size_t lo = 0, hi = MI->n_variables;
+    /* codegen numbers the variables densely from 1 (time, when listed, is 0): look at the
+       direct positions first (O(1), no branch mispredictions of the search); any other
+       sorted numbering still works through the binary search */
+    if (vr >= 1 && vr - 1 < hi && MI->variables[vr - 1].vr == vr) return &MI->variables[vr - 1];
+    if (vr < hi && MI->variables[vr].vr == vr) return &MI->variables[vr];
     while (lo < hi) {
         size_t mid = lo + (hi - lo) / 2;
         uint32_t v = MI->variables[mid].vr;
@@ -419,7 +424,7 @@ static RtStatus set_values(RtInstance *I, const char *fn, ModelType t, const uin
                            const int *vbi)
 {
     size_t k;
-    bool validate = false, discrete = false;
+    bool validate = false, discrete = false, changed = false;
     const bool post = I->state != RT_INSTANTIATED && I->state != RT_INITIALIZATION_MODE;
     if (rt_check_state(I, fn,
                        RT_S_INST | RT_S_INIT | RT_S_EVENT | RT_S_CONT | RT_S_STEP))
@@ -460,16 +465,32 @@ static RtStatus set_values(RtInstance *I, const char *fn, ModelType t, const uin
             discrete = true;
     }
 
-    /* pass 2: store */
+    /* pass 2: store, noting whether any value changed (bit for bit: -0.0 differs from 0.0) */
     if (validate) save_values(I);
     for (k = 0; k < n; k++) {
         const ModelVariable *v = find_var(vr[k]);
         switch (t) {
-        case MODEL_REAL: I->m.r[v->index] = vd[k]; break;
-        case MODEL_INTEGER: I->m.i[v->index] = vi[k]; break;
-        case MODEL_BOOLEAN: I->m.b[v->index] = vb ? vb[k] : (vbi[k] != 0); break;
+        case MODEL_REAL: {
+            double *r = &I->m.r[v->index];
+            changed = changed || memcmp(r, &vd[k], sizeof *r) != 0;
+            *r = vd[k];
+            break;
+        }
+        case MODEL_INTEGER:
+            changed = changed || I->m.i[v->index] != vi[k];
+            I->m.i[v->index] = vi[k];
+            break;
+        case MODEL_BOOLEAN: {
+            const bool x = vb ? vb[k] : (vbi[k] != 0);
+            changed = changed || I->m.b[v->index] != x;
+            I->m.b[v->index] = x;
+            break;
+        }
         }
     }
+    /* setting the values a variable already has changes nothing: the evaluated state stays
+       valid (a master that writes every input at every step pays no re-evaluation) */
+    if (!changed && post) return RT_OK;
     if (validate) {
         char msg[512] = "";
         if (model_validate(&I->m, msg, sizeof msg) != 0) {
@@ -836,6 +857,7 @@ RtStatus rt_set_time(RtInstance *I, const char *fn, double t)
 {
     if (require_me(I, fn) || rt_check_state(I, fn, RT_S_EVENT | RT_S_CONT)) return RT_ERROR;
     if (!isfinite(t)) return fail(I, "%s: time %g is not finite", fn, t);
+    if (memcmp(&I->m.time, &t, sizeof t) == 0) return RT_OK; /* same time: nothing to redo */
     I->m.time = t;
     I->dirty = true;
     return RT_OK;
