@@ -21,7 +21,7 @@ import pytest
 import scipy.linalg
 
 from codegen.build import build_fmus
-from orchestrator.master import simulate
+from orchestrator.master import MasterError, simulate
 from orchestrator.signals import NoiseSpec, band_limited_noise, signal_table
 from orchestrator.system import SystemDescriptionError, build_system
 from tests.fmi_helpers import instance
@@ -235,6 +235,41 @@ def test_joint_me_integration_matches_fine_step_cosimulation(solver: str) -> Non
     np.testing.assert_allclose(res["plant.theta_p"], ref["theta_p"], atol=2e-4)
     np.testing.assert_allclose(res["arm.theta_2"], ref["theta_2"], atol=2e-4)
     assert np.ptp(res["plant.theta_p"]) > 0.1      # the system moved
+
+
+def test_recorded_variables_are_read_in_batches_into_their_columns() -> None:
+    """The master reads recorded variables with one get call per FMU and type (at most 32
+    per call): 45 variables of two FMUs and three types, interleaved, land in their own
+    columns, equal to the same run recorded a few at a time."""
+    base = _plant_arm(0.05)
+    fmus = build_system(base).fmus
+    names = {f: [n for n, v in fmus[f].variables.items()
+                 if v.causality != "independent"] for f in ("plant", "arm")}
+    refs = [f"plant.{n}" for n in names["plant"][:38]] + [f"arm.{n}" for n in names["arm"][:7]]
+    refs = refs[::2] + refs[1::2]                 # interleave the two FMUs' variables
+    assert len(refs) == 45 and len({fmus[r.split(".")[0]].variables[r.split(".")[1]].type
+                                    for r in refs}) == 3
+    full = simulate(build_system({**base, "record": {"variables": refs}}))
+    for k in range(0, len(refs), 5):
+        part = simulate(build_system({**base, "record": {"variables": refs[k:k + 5]}}))
+        for r in refs[k:k + 5]:
+            np.testing.assert_array_equal(full[r], part[r], err_msg=r)
+
+
+def test_a_value_the_fmu_rejects_stops_the_run_with_its_reason() -> None:
+    """plant.duty has the range 0..1: a ramp above it is refused by the FMU at the write
+    (batched with the other inputs of that FMU) and the error names the FMU, the value
+    reference and the FMU's own message."""
+    base = _plant_arm(0.3)
+    sysd = {**base, "fmus": {**base["fmus"],
+                             "plant": {"model": "ExoskeletonPlant",
+                                       "parameters": {**PLANT, "input_mode": 2}}},
+            "signals": base["signals"] + [{"to": "plant.duty", "type": "ramp", "offset": 0.5,
+                                           "slope": 10.0}]}
+    with pytest.raises(MasterError) as err:
+        simulate(build_system(sysd))
+    msg = str(err.value)
+    assert "FMU 'plant': setting" in msg and "above its maximum 1" in msg, msg
 
 
 # ---------------------------------------------------------------------------------------

@@ -190,6 +190,27 @@ typedef struct {
     int done;
 } ParamEvent;
 
+/* Reads of a list of variables grouped by FMU and type, so that each group is one
+   fmi2Get* call (FMI calls cost more than the copying): order[k] is the position in the list
+   of the k-th read, groups [start[g], start[g + 1]) share fmu[g] and type[g]. */
+typedef struct {
+    size_t n, n_groups;
+    size_t *order;
+    fmi2ValueReference *vr;
+    size_t *start;
+    int *fmu, *type;
+} ReadPlan;
+
+/* Writes queued for one FMU and type, sent as one fmi2Set* call (batch_flush). */
+#define BATCH_MAX 32
+typedef struct {
+    int fmu, type;
+    size_t n;
+    fmi2ValueReference vr[BATCH_MAX];
+    double v[BATCH_MAX];
+    int port[BATCH_MAX];
+} WriteBatch;
+
 struct Master {
     char error[ERR_LEN];
     char last_log[ERR_LEN];
@@ -237,6 +258,9 @@ struct Master {
     double *f0;                   /* f(t, x) at the start of a ROSW step */
     double *g_old, *g_new;        /* event indicators at the last accepted point, trial */
     double *x_save;               /* ROSW: the step's start while a root is located */
+    ReadPlan rec_plan;            /* the recorded variables, one get call per FMU and type */
+    ReadPlan cs_plan;             /* the slots read from CS FMUs, likewise */
+    double *plan_buf;             /* values of a plan in its order (max of both sizes) */
     long long n_rhs, n_roots_calls, n_steps, n_state_events, n_step_events, n_time_events,
         n_cs_steps, n_reinit, n_jac, n_jac_reused, n_event_iterations, n_param_events_done,
         n_err_fails, n_conv_fails, n_skipped_iterations;
@@ -541,50 +565,88 @@ static double table_value(Master *m, int id, double x)
 
 /* ---- value transfer ------------------------------------------------------------------- */
 
-static int read_value(Master *m, const Ref *r, double t, double *out)
+/* "vr 21 = 0.5, vr 22 = 1" for an error message */
+static void describe_refs(char *buf, size_t len, const fmi2ValueReference *vr, const double *v,
+                          size_t n)
 {
-    Fmu *f = &m->fmus[r->fmu];
+    size_t k, used = 0;
+    buf[0] = '\0';
+    for (k = 0; k < n && used + 1 < len; ++k) {
+        const int w = v ? snprintf(buf + used, len - used, "%svr %u = %.9g", k ? ", " : "",
+                                   vr[k], v[k])
+                        : snprintf(buf + used, len - used, "%svr %u", k ? ", " : "", vr[k]);
+        if (w < 0) break;
+        used += (size_t)w;
+    }
+}
+
+/* One fmi2Get* call for n (<= BATCH_MAX) variables of one FMU and type, as doubles. */
+static int get_many(Master *m, int fmu, int type, const fmi2ValueReference *vr, size_t n,
+                    double t, double *out)
+{
+    Fmu *f = &m->fmus[fmu];
     fmi2Status st;
-    const fmi2ValueReference vr = r->vr;
-    if (r->type == TYPE_REAL) {
-        st = f->api.get_real(f->c, &vr, 1, out);
-    } else if (r->type == TYPE_INTEGER) {
-        fmi2Integer i = 0;
-        st = f->api.get_integer(f->c, &vr, 1, &i);
-        *out = (double)i;
+    size_t k;
+    if (type == TYPE_REAL) {
+        st = f->api.get_real(f->c, vr, n, out);
+    } else if (type == TYPE_INTEGER) {
+        fmi2Integer iv[BATCH_MAX];
+        st = f->api.get_integer(f->c, vr, n, iv);
+        for (k = 0; k < n; ++k) out[k] = (double)iv[k];
     } else {
-        fmi2Boolean b = fmi2False;
-        st = f->api.get_boolean(f->c, &vr, 1, &b);
-        *out = b ? 1.0 : 0.0;
+        fmi2Boolean bv[BATCH_MAX];
+        st = f->api.get_boolean(f->c, vr, n, bv);
+        for (k = 0; k < n; ++k) out[k] = bv[k] ? 1.0 : 0.0;
     }
     if (st > fmi2Warning) {
-        set_error(m, "FMU '%s': reading value reference %u returned status %d at t = %.9g",
-                  f->name, vr, (int)st, t);
+        char refs[256];
+        describe_refs(refs, sizeof refs, vr, NULL, n);
+        set_error(m, "FMU '%s': reading %s returned status %d at t = %.9g", f->name, refs,
+                  (int)st, t);
         return -1;
     }
     return 0;
 }
 
-static int write_value(Master *m, const Ref *r, double value, double t)
+/* One fmi2Set* call for n (<= BATCH_MAX) variables of one FMU and type (Integer values are
+   rounded, Boolean ones are true above 0.5). */
+static int set_many(Master *m, int fmu, int type, const fmi2ValueReference *vr,
+                    const double *v, size_t n, double t)
 {
-    Fmu *f = &m->fmus[r->fmu];
+    Fmu *f = &m->fmus[fmu];
     fmi2Status st;
-    const fmi2ValueReference vr = r->vr;
-    if (r->type == TYPE_REAL) {
-        st = f->api.set_real(f->c, &vr, 1, &value);
-    } else if (r->type == TYPE_INTEGER) {
-        const fmi2Integer i = (fmi2Integer)lround(value);
-        st = f->api.set_integer(f->c, &vr, 1, &i);
+    size_t k;
+    if (type == TYPE_REAL) {
+        st = f->api.set_real(f->c, vr, n, v);
+    } else if (type == TYPE_INTEGER) {
+        fmi2Integer iv[BATCH_MAX];
+        for (k = 0; k < n; ++k) iv[k] = (fmi2Integer)lround(v[k]);
+        st = f->api.set_integer(f->c, vr, n, iv);
     } else {
-        const fmi2Boolean b = value > 0.5 ? fmi2True : fmi2False;
-        st = f->api.set_boolean(f->c, &vr, 1, &b);
+        fmi2Boolean bv[BATCH_MAX];
+        for (k = 0; k < n; ++k) bv[k] = v[k] > 0.5 ? fmi2True : fmi2False;
+        st = f->api.set_boolean(f->c, vr, n, bv);
     }
     if (st > fmi2Warning) {
-        set_error(m, "FMU '%s': setting value reference %u to %.9g returned status %d at "
-                  "t = %.9g", f->name, vr, value, (int)st, t);
+        char refs[512];
+        describe_refs(refs, sizeof refs, vr, v, n);
+        set_error(m, "FMU '%s': setting %s returned status %d at t = %.9g", f->name, refs,
+                  (int)st, t);
         return -1;
     }
     return 0;
+}
+
+static int read_value(Master *m, const Ref *r, double t, double *out)
+{
+    const fmi2ValueReference vr = r->vr;
+    return get_many(m, r->fmu, r->type, &vr, 1, t, out);
+}
+
+static int write_value(Master *m, const Ref *r, double value, double t)
+{
+    const fmi2ValueReference vr = r->vr;
+    return set_many(m, r->fmu, r->type, &vr, &value, 1, t);
 }
 
 static double port_value(Master *m, const Port *p, double t)
@@ -595,16 +657,107 @@ static double port_value(Master *m, const Port *p, double t)
     return v;
 }
 
-static int write_port(Master *m, int port, double t)
+/* Send the queued writes; the ports' cached values are updated once the FMU took them. */
+static int batch_flush(Master *m, WriteBatch *b, double t)
+{
+    size_t k;
+    if (!b->n) return 0;
+    if (set_many(m, b->fmu, b->type, b->vr, b->v, b->n, t)) return -1;
+    for (k = 0; k < b->n; ++k) {
+        m->port_last[b->port[k]] = b->v[k];
+        m->port_known[b->port[k]] = 1;
+    }
+    b->n = 0;
+    return 0;
+}
+
+/* Queue the port's current value (nothing when it is unchanged and OPT_CACHE is on, or
+   when it is a discrete input of an ME FMU in continuous-time mode); a queue for another
+   FMU or type is sent first. */
+static int batch_port(Master *m, WriteBatch *b, int port, double t)
 {
     const Port *p = &m->ports[port];
     double v;
     if (m->me_continuous && p->discrete && m->fmus[p->ref.fmu].kind == KIND_ME) return 0;
     v = port_value(m, p, t);
     if ((m->opt & OPT_CACHE) && m->port_known[port] && m->port_last[port] == v) return 0;
-    if (write_value(m, &p->ref, v, t)) return -1;
-    m->port_last[port] = v;
-    m->port_known[port] = 1;
+    if (b->n && (b->fmu != p->ref.fmu || b->type != p->ref.type || b->n == BATCH_MAX) &&
+        batch_flush(m, b, t))
+        return -1;
+    b->fmu = p->ref.fmu;
+    b->type = p->ref.type;
+    b->vr[b->n] = p->ref.vr;
+    b->v[b->n] = v;
+    b->port[b->n] = port;
+    b->n++;
+    return 0;
+}
+
+static void plan_free(ReadPlan *p)
+{
+    free(p->order);
+    free(p->vr);
+    free(p->start);
+    free(p->fmu);
+    free(p->type);
+    memset(p, 0, sizeof *p);
+}
+
+/* The plan for refs[k] with keep[k] != 0 (keep NULL: all), grouped by (fmu, type) in
+   first-seen order, each group cut at BATCH_MAX. */
+static int plan_reads(ReadPlan *p, const Ref *refs, size_t n, const unsigned char *keep)
+{
+    size_t k, j, used = 0;
+    unsigned char *done = (unsigned char *)calloc(n ? n : 1, 1);
+    plan_free(p);
+    p->order = (size_t *)malloc((n ? n : 1) * sizeof(size_t));
+    p->vr = (fmi2ValueReference *)malloc((n ? n : 1) * sizeof(fmi2ValueReference));
+    p->start = (size_t *)malloc((n + 1) * sizeof(size_t));
+    p->fmu = (int *)malloc((n ? n : 1) * sizeof(int));
+    p->type = (int *)malloc((n ? n : 1) * sizeof(int));
+    if (!done || !p->order || !p->vr || !p->start || !p->fmu || !p->type) {
+        free(done);
+        plan_free(p);
+        return -1;
+    }
+    for (k = 0; k < n; ++k) {
+        if (done[k] || (keep && !keep[k])) continue;
+        p->start[p->n_groups] = used;
+        p->fmu[p->n_groups] = refs[k].fmu;
+        p->type[p->n_groups] = refs[k].type;
+        p->n_groups++;
+        for (j = k; j < n; ++j) {
+            if (done[j] || (keep && !keep[j]) || refs[j].fmu != refs[k].fmu ||
+                refs[j].type != refs[k].type)
+                continue;
+            if (used - p->start[p->n_groups - 1] == BATCH_MAX) {   /* a new group */
+                p->start[p->n_groups] = used;
+                p->fmu[p->n_groups] = refs[k].fmu;
+                p->type[p->n_groups] = refs[k].type;
+                p->n_groups++;
+            }
+            done[j] = 1;
+            p->order[used] = j;
+            p->vr[used] = refs[j].vr;
+            used++;
+        }
+    }
+    p->start[p->n_groups] = used;
+    p->n = used;
+    free(done);
+    return 0;
+}
+
+/* Values of the plan's variables (groups of only_fmu, all when < 0) into buf, in plan order. */
+static int read_plan(Master *m, const ReadPlan *p, int only_fmu, double t, double *buf)
+{
+    size_t g;
+    for (g = 0; g < p->n_groups; ++g) {
+        const size_t a = p->start[g];
+        if (only_fmu >= 0 && p->fmu[g] != only_fmu) continue;
+        if (get_many(m, p->fmu[g], p->type[g], p->vr + a, p->start[g + 1] - a, t, buf + a))
+            return -1;
+    }
     return 0;
 }
 
@@ -612,20 +765,25 @@ static int write_port(Master *m, int port, double t)
 static int run_schedule(Master *m, double t)
 {
     size_t k;
+    WriteBatch b;
+    b.n = 0;
     for (k = 0; k < m->n_schedule; ++k) {
         const int op = m->schedule[k];
         if (op >= 0) {
             const int si = m->slot_state[op];
+            const Ref *r = &m->slots[op];
             if (si >= 0 && m->cur_x && (m->opt & OPT_STATE_SLOTS)) {
-                m->slot_value[op] = m->cur_x[m->fmus[m->slots[op].fmu].x_off + (size_t)si];
-            } else if (read_value(m, &m->slots[op], t, &m->slot_value[op])) {
-                return -1;
+                m->slot_value[op] = m->cur_x[m->fmus[r->fmu].x_off + (size_t)si];
+                continue;
             }
-        } else if (write_port(m, -op - 1, t)) {
+            /* an output may depend on the inputs queued for its FMU: send them first */
+            if (b.n && b.fmu == r->fmu && batch_flush(m, &b, t)) return -1;
+            if (read_value(m, r, t, &m->slot_value[op])) return -1;
+        } else if (batch_port(m, &b, -op - 1, t)) {
             return -1;
         }
     }
-    return 0;
+    return batch_flush(m, &b, t);
 }
 
 /* Set time and states of every ME FMU, then propagate through the schedule. */
@@ -849,14 +1007,16 @@ static int apply_starts(Master *m, Fmu *f, double t0)
    differs from the one held before. */
 static int read_cs_slots(Master *m, double t, int only_fmu, int *changed)
 {
-    size_t s;
-    for (s = 0; s < m->n_slots; ++s) {
-        const Ref *r = &m->slots[s];
-        const double before = m->slot_value[s];
-        if (m->fmus[r->fmu].kind != KIND_CS) continue;
-        if (only_fmu >= 0 && r->fmu != only_fmu) continue;
-        if (read_value(m, r, t, &m->slot_value[s])) return -1;
-        if (changed && !(m->slot_value[s] == before)) *changed = 1;
+    const ReadPlan *p = &m->cs_plan;
+    size_t g, k;
+    if (read_plan(m, p, only_fmu, t, m->plan_buf)) return -1;
+    for (g = 0; g < p->n_groups; ++g) {
+        if (only_fmu >= 0 && p->fmu[g] != only_fmu) continue;
+        for (k = p->start[g]; k < p->start[g + 1]; ++k) {
+            double *slot = &m->slot_value[p->order[k]];
+            if (changed && !(m->plan_buf[k] == *slot)) *changed = 1;
+            *slot = m->plan_buf[k];
+        }
     }
     return 0;
 }
@@ -864,13 +1024,15 @@ static int read_cs_slots(Master *m, double t, int only_fmu, int *changed)
 static int write_cs_ports(Master *m, double t, int only_fmu)
 {
     size_t p;
+    WriteBatch b;
+    b.n = 0;
     for (p = 0; p < m->n_ports; ++p) {
         const Port *port = &m->ports[p];
         if (m->fmus[port->ref.fmu].kind != KIND_CS) continue;
         if (only_fmu >= 0 && port->ref.fmu != only_fmu) continue;
-        if (write_port(m, (int)p, t)) return -1;
+        if (batch_port(m, &b, (int)p, t)) return -1;
     }
-    return 0;
+    return batch_flush(m, &b, t);
 }
 
 /* Event iteration of all ME FMUs at time t (FMUs in event mode on entry when enter != 0).
@@ -965,9 +1127,8 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
 static int record_row(Master *m, double t, double *row)
 {
     size_t k;
-    for (k = 0; k < m->n_records; ++k) {
-        if (read_value(m, &m->records[k], t, &row[k])) return -1;
-    }
+    if (read_plan(m, &m->rec_plan, -1, t, m->plan_buf)) return -1;
+    for (k = 0; k < m->rec_plan.n; ++k) row[m->rec_plan.order[k]] = m->plan_buf[k];
     return 0;
 }
 
@@ -1270,6 +1431,22 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     m->jac_cache = (double *)calloc(m->nx ? m->nx * m->nx : 1, sizeof(double));
     x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
     xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    {
+        unsigned char *cs_slot = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+        const size_t nbuf = m->n_slots > m->n_records ? m->n_slots : m->n_records;
+        int bad = !cs_slot;
+        for (i = 0; !bad && i < m->n_slots; ++i)
+            cs_slot[i] = m->fmus[m->slots[i].fmu].kind == KIND_CS;
+        bad = bad || plan_reads(&m->cs_plan, m->slots, m->n_slots, cs_slot) ||
+              plan_reads(&m->rec_plan, m->records, m->n_records, NULL);
+        free(cs_slot);
+        free(m->plan_buf);
+        m->plan_buf = (double *)calloc(nbuf ? nbuf : 1, sizeof(double));
+        if (bad || !m->plan_buf) {
+            set_error(m, "out of memory");
+            goto done;
+        }
+    }
     if (!m->slot_value || !m->cont_x || !m->port_last || !m->port_known || !m->jac_cache ||
         !x || !xtmp || !m->f0 || !m->x_save || !m->g_old || !m->g_new) {
         set_error(m, "out of memory");
@@ -1681,5 +1858,8 @@ EXO_API void exo_master_free(Master *m)
     free(m->g_old);
     free(m->g_new);
     free(m->x_save);
+    plan_free(&m->rec_plan);
+    plan_free(&m->cs_plan);
+    free(m->plan_buf);
     free(m);
 }
