@@ -211,18 +211,23 @@ static int factor(Rosw *r, double h)
                 W[k * n + j] = W[p * n + j];
                 W[p * n + j] = tmp;
             }
-        for (i = k + 1; i < n; ++i) {
-            const double l = W[i * n + k] / W[k * n + k];
-            W[i * n + k] = l;
-            if (l != 0.0)
-                for (j = k + 1; j < n; ++j) W[i * n + j] -= l * W[k * n + j];
+        {
+            const double inv = 1.0 / W[k * n + k];
+            for (i = k + 1; i < n; ++i) {
+                const double l = W[i * n + k] * inv;
+                W[i * n + k] = l;
+                if (l != 0.0)
+                    for (j = k + 1; j < n; ++j) W[i * n + j] -= l * W[k * n + j];
+            }
+            W[k * n + k] = inv;       /* U's diagonal is kept inverted: solve multiplies */
         }
     }
     r->W_h = h;
     return 0;
 }
 
-/* Solve W x = b in place with the factors of factor(). */
+/* Solve W x = b in place with the factors of factor() (L unit lower, U with its diagonal
+   stored as reciprocals: no division in the substitution). */
 static void solve(const Rosw *r, double *b)
 {
     const size_t n = r->n;
@@ -244,7 +249,7 @@ static void solve(const Rosw *r, double *b)
     for (i = n; i-- > 0;) {
         double s = b[i];
         for (j = i + 1; j < n; ++j) s -= W[i * n + j] * b[j];
-        b[i] = s / W[i * n + i];
+        b[i] = s * W[i * n + i];
     }
 }
 

@@ -77,7 +77,7 @@ typedef struct {
     double **Jcol;
     int jac_valid;
     long jac_age;                             /* accepted steps since J was made */
-    double *W;                                /* LU factors of W, row-major */
+    double *W;                                /* LU factors of W, row-major (1/U_ii) */
     size_t *piv;                              /* row interchanges of the factors */
     double W_h;                               /* h the factors belong to (0: none) */
     /* work */
