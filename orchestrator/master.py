@@ -43,7 +43,7 @@ STAT_NAMES = ("rows", "rhs_evaluations", "steps", "state_events", "step_events",
               "jacobian_evaluations", "jacobian_reuses", "event_iterations", "parameter_changes",
               "error_test_failures", "convergence_failures", "skipped_event_iterations")
 OPTIONS = {"state_slots": 1, "cache": 2, "merge_events": 4, "jacobian_cache": 8,
-           "initial_step": 16, "continuous_inputs": 32}
+           "initial_step": 16, "continuous_inputs": 32, "sampled_reads": 64}
 """Speed options of the native loop (orchestrator/native/master.c, OPT_*); all on by
 default, ``simulate(..., options=0)`` runs the plain path (kept to measure against)."""
 ALL_OPTIONS = sum(OPTIONS.values())

@@ -175,6 +175,31 @@ def _discrete(n: int, k_gain: float, refs: np.ndarray, a: float = 0.8, b: float 
     return x, u
 
 
+@pytest.mark.parametrize("solver", ["cvode", "ros23"])
+@pytest.mark.parametrize("options", [ALL_OPTIONS, ALL_OPTIONS & ~OPTIONS["sampled_reads"]])
+def test_feedthrough_output_read_by_a_sampled_controller(fmus: dict, options: int,
+                                                         solver: str) -> None:
+    """plant.y = x + d u (not a state, depends on the held input) feeds the controller only:
+    with sampled_reads it is read at the sample instants instead of at every right-hand
+    side. At sample k the controller sees the input held before it, u_k = -K (x_k + d u_{k-1}
+    - ref), x_{k+1} = Ad x_k + Bd u_k (from the u_0 of the initialisation on)."""
+    k_gain, d = 1.2, 0.7
+    sysd = _sampled(fmus, k_gain, [])
+    sysd["fmus"]["plant"]["parameters"]["d"] = d
+    sysd["connections"][0] = {"from": "plant.y", "to": "ctrl.meas"}
+    res = simulate(build_system(sysd), options=options, solver=solver)
+    n = len(res.time)
+    ad = math.exp(-0.8 * 0.05)
+    bd = 2.0 * (1.0 - ad) / 0.8
+    x, u = np.empty(n), np.empty(n)
+    x[0], u[0] = 1.0, res["ctrl.u"][0]
+    for k in range(1, n):
+        x[k] = ad * x[k - 1] + bd * u[k - 1]
+        u[k] = -k_gain * (x[k] + d * u[k - 1] - 0.3)
+    np.testing.assert_allclose(res["plant.x"], x, atol=1e-8)
+    np.testing.assert_allclose(res["ctrl.u"], u, atol=1e-8)
+
+
 @pytest.mark.parametrize("when, first_k", [(0.5, 10), (0.52, 11)])
 def test_cs_parameter_changes_at_its_first_sample(fmus: dict, when: float,
                                                   first_k: int) -> None:

@@ -44,7 +44,12 @@
  *    previous segment (CVodeSetInitStep) instead of CVODE's initial-step estimate (which costs RHS
  *    evaluations; the first accepted step of the previous segment as the start was tried
  *    too: it is small, the step-size growth limit keeps the whole segment small, twice the
- *    steps).
+ *    steps);
+ *  - OPT_SAMPLED_READS: an ME output that feeds only Co-Simulation inputs is read at the
+ *    sample instants (before the CS FMUs' inputs are written), not in the continuous
+ *    schedule: a CS FMU sees it only then, and reading it at every right-hand side makes the
+ *    ME FMU evaluate its model once for the read and again after its other inputs are set
+ *    (thesis.admittance_constant: 7.4 plant evaluations per sample before, 4.6 after).
  * Tried and left out: not restarting CVODE at a changed sample (its error control then cuts
  * the steps: 8.5 steps per 1 ms sample instead of 4.3 on thesis.admittance_constant), and
  * ARKODE's ESDIRK 3(2) (ARK324L2SA, one-step, so nothing to rebuild after a restart; with the
@@ -101,7 +106,8 @@ enum {
     OPT_JAC_CACHE = 8,
     OPT_INIT_STEP = 16,
     OPT_CONT_INPUTS = 32,
-    OPT_ALL = 63
+    OPT_SAMPLED_READS = 64,
+    OPT_ALL = 127
 };
 enum { SOLVER_CVODE = 0, SOLVER_ROS34PW2 = 1, SOLVER_ROS23 = 2 };
 #define JAC_MAX_AGE 50              /* steps, CVODE's default msbj (CVLS_MSBJ = 51) */
@@ -260,6 +266,8 @@ struct Master {
     double *x_save;               /* ROSW: the step's start while a root is located */
     ReadPlan rec_plan;            /* the recorded variables, one get call per FMU and type */
     ReadPlan cs_plan;             /* the slots read from CS FMUs, likewise */
+    ReadPlan sampled_plan;        /* OPT_SAMPLED_READS: ME slots read at the samples only */
+    unsigned char *slot_sampled;  /* per slot: in sampled_plan (not read by the schedule) */
     double *plan_buf;             /* values of a plan in its order (max of both sizes) */
     long long n_rhs, n_roots_calls, n_steps, n_state_events, n_step_events, n_time_events,
         n_cs_steps, n_reinit, n_jac, n_jac_reused, n_event_iterations, n_param_events_done,
@@ -772,6 +780,7 @@ static int run_schedule(Master *m, double t)
         if (op >= 0) {
             const int si = m->slot_state[op];
             const Ref *r = &m->slots[op];
+            if (m->slot_sampled[op] && (m->opt & OPT_SAMPLED_READS)) continue;
             if (si >= 0 && m->cur_x && (m->opt & OPT_STATE_SLOTS)) {
                 m->slot_value[op] = m->cur_x[m->fmus[r->fmu].x_off + (size_t)si];
                 continue;
@@ -1026,6 +1035,11 @@ static int write_cs_ports(Master *m, double t, int only_fmu)
     size_t p;
     WriteBatch b;
     b.n = 0;
+    if (m->opt & OPT_SAMPLED_READS) {      /* the ME outputs only CS FMUs read, now */
+        const ReadPlan *sp = &m->sampled_plan;
+        if (read_plan(m, sp, -1, t, m->plan_buf)) return -1;
+        for (p = 0; p < sp->n; ++p) m->slot_value[sp->order[p]] = m->plan_buf[p];
+    }
     for (p = 0; p < m->n_ports; ++p) {
         const Port *port = &m->ports[p];
         if (m->fmus[port->ref.fmu].kind != KIND_CS) continue;
@@ -1433,13 +1447,24 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
     {
         unsigned char *cs_slot = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+        unsigned char *to_me = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
         const size_t nbuf = m->n_slots > m->n_records ? m->n_slots : m->n_records;
-        int bad = !cs_slot;
-        for (i = 0; !bad && i < m->n_slots; ++i)
+        int bad = !cs_slot || !to_me;
+        free(m->slot_sampled);
+        m->slot_sampled = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+        bad = bad || !m->slot_sampled;
+        for (i = 0; !bad && i < m->n_ports; ++i)
+            if (m->ports[i].src_slot >= 0 && m->fmus[m->ports[i].ref.fmu].kind == KIND_ME)
+                to_me[m->ports[i].src_slot] = 1;
+        for (i = 0; !bad && i < m->n_slots; ++i) {
             cs_slot[i] = m->fmus[m->slots[i].fmu].kind == KIND_CS;
+            m->slot_sampled[i] = !cs_slot[i] && !to_me[i];   /* an ME output for CS inputs */
+        }
         bad = bad || plan_reads(&m->cs_plan, m->slots, m->n_slots, cs_slot) ||
+              plan_reads(&m->sampled_plan, m->slots, m->n_slots, m->slot_sampled) ||
               plan_reads(&m->rec_plan, m->records, m->n_records, NULL);
         free(cs_slot);
+        free(to_me);
         free(m->plan_buf);
         m->plan_buf = (double *)calloc(nbuf ? nbuf : 1, sizeof(double));
         if (bad || !m->plan_buf) {
@@ -1860,6 +1885,8 @@ EXO_API void exo_master_free(Master *m)
     free(m->x_save);
     plan_free(&m->rec_plan);
     plan_free(&m->cs_plan);
+    plan_free(&m->sampled_plan);
+    free(m->slot_sampled);
     free(m->plan_buf);
     free(m);
 }
