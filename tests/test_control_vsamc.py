@@ -49,6 +49,36 @@ def test_elastic_torque_and_stiffness_eqs_6_to_11() -> None:
     assert lib.vsamc_eval_stiffness0(C.byref(c), DMAX * RS) == pytest.approx(100.0, rel=2e-3)
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+@pytest.mark.parametrize("sigma", [0.0, 12.0])
+def test_inversion_beyond_the_coupler_range_saturates_where_psi_is_positive(sign: float,
+                                                                          sigma: float) -> None:
+    """A torque above what the coupler reaches at 95 % deflection returns phi_bar = +-0.95
+    (flag 1), where psi = dK/dphi = tau_max 1.5 (1 - phi_bar^2) n / (2 pi) > 0; just inside,
+    the inversion is exact (flag 0)."""
+    c, out, e = coupler(), C.c_float(), cl.Elastic()
+    edge = sign * 0.95 * 2 * math.pi / NP
+    for tau in (sign * 1e4, K_ref(sign * 2 * math.pi / NP, sigma), K_ref(edge, sigma) * 1.001):
+        assert lib.vsamc_invert_elastic(C.byref(c), tau, sigma, C.byref(out)) == 1
+        assert out.value == pytest.approx(edge, rel=1e-6)
+        lib.vsamc_eval_elastic(C.byref(c), out.value, sigma, C.byref(e))
+        delta = min(max(sigma / RS, 0.0), DMAX)
+        psi_ref = TMAX_A * A**3 / (A + delta) ** 3 * 1.5 * (1 - 0.95**2) * NP / (2 * math.pi)
+        assert e.psi == pytest.approx(psi_ref, rel=1e-4) and e.psi > 0
+    inside = sign * 0.94 * 2 * math.pi / NP
+    assert lib.vsamc_invert_elastic(C.byref(c), K_ref(inside, sigma), sigma, C.byref(out)) == 0
+    assert out.value == pytest.approx(inside, abs=2e-6)
+
+
+def test_esp_demand_beyond_the_coupler_range_stays_finite() -> None:
+    """A link speed error of 30 rad/s asks (Eq. 14, D dq) for ~950 N m of elastic torque, far
+    beyond the coupler's 116 N m: phi2 saturates, the law's outputs stay finite (before, phi2
+    at 100 % made psi2 = 0 and eta' infinite, which latched the controller off)."""
+    r = esp_tau(cl.Signals(0.0, 30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert r.saturated == 1 and r.psi2 > 0
+    assert all(math.isfinite(v) for v in (r.tau_m, r.eta, r.deta))
+
+
 def esp_tau(sig: cl.Signals, Kp=1000.0) -> cl.EspResult:
     r = cl.EspResult()
     p = cl.EspParams(M, B, MGL, Kp, 1.0, 1.0)

@@ -244,8 +244,13 @@ def test_inertia_robustness_nominal_settles_heavier_overshoots_more(vs: dict[str
     """Fig. 22: with the model inertia right (1 M) the step settles without overshoot; larger
     actual inertias are underdamped (the model inertia sets only the virtual damping, Eqs. 26,
     27): overshoot grows 1 M < 5 M < 25 M, and 5 M and 25 M settle (error after 3 s < 5 % of
-    the step). The light-link runs that do not settle are stated in the scenario, not asserted."""
+    the step). The light links (0.2 M, 0.04 M) keep the controller enabled (a demand beyond
+    the coupler's torque saturates inside its range) and stay bounded: 0.04 M oscillates
+    (stated in the scenario), below 30 % of the step after 3 s, instead of swinging freely."""
     m = vs["vsamc.inertia_robustness"]["metrics"]
+    for r in ("m0_2", "m0_04"):
+        assert m[f"{r}_faults"] == 0 and m[f"{r}_slips"] == 0
+        assert m[f"{r}_error_after_3s_rad"] < 0.3 * Q_STEP
     assert m["m1_overshoot_rad"] < 1e-3 * Q_STEP and m["m1_final_error_rad"] < 1e-5
     assert m["m1_overshoot_rad"] < m["m5_overshoot_rad"] < m["m25_overshoot_rad"]
     for r in ("m5", "m25"):

@@ -46,21 +46,30 @@ int32_t vsamc_invert_elastic(const vsamc_coupler *c, float tau, float sigma, flo
     const float scale = c->n_poles / (2.0f * CTL_PI);
     const float tmax = vsamc_compute_tau_max(c, sigma);
     const float target = tau / tmax;
-    const float t_hi = c->a + c->b + c->c + c->d;   /* tau_bar(+1) */
-    const float t_lo = -c->a + c->b - c->c + c->d;  /* tau_bar(-1) */
-    float lo = -1.0f, hi = 1.0f, x;
+    float lo, hi, x;
     int32_t it;
 
-    if (target >= t_hi) {
-        *phi = 1.0f / scale;
-        return 1;
-    }
-    if (target <= t_lo) {
-        *phi = -1.0f / scale;
-        return 1;
+    /* A torque the coupler cannot reach inside VSAMC_PHI_BAR_SAT saturates there, not at
+     * the 100 % edge: psi = dK/dphi vanishes at the edge (the torque maximum, Eq. 11 with
+     * 3a + 2b + c = 0), and the ESP law divides by psi at phi2 (derivative of Eq. 14), so a
+     * demand beyond the range would make eta' non-finite and latch the controller off. */
+    {
+        const float x_sat = VSAMC_PHI_BAR_SAT;
+        const float t_sat_hi = ((c->a * x_sat + c->b) * x_sat + c->c) * x_sat + c->d;
+        const float t_sat_lo = ((-c->a * x_sat + c->b) * x_sat - c->c) * x_sat + c->d;
+        if (target >= t_sat_hi) {
+            *phi = x_sat / scale;
+            return 1;
+        }
+        if (target <= t_sat_lo) {
+            *phi = -x_sat / scale;
+            return 1;
+        }
+        lo = -x_sat;
+        hi = x_sat;
     }
     /* safeguarded Newton on tau_bar(x) - target, tau_bar increasing on [-1, 1] */
-    x = (c->c != 0.0f) ? ctl_clamp_float((target - c->d) / c->c, -1.0f, 1.0f) : 0.0f;
+    x = (c->c != 0.0f) ? ctl_clamp_float((target - c->d) / c->c, lo, hi) : 0.0f;
     for (it = 0; it < 40; ++it) {
         const float f = ((c->a * x + c->b) * x + c->c) * x + c->d - target;
         const float df = (3.0f * c->a * x + 2.0f * c->b) * x + c->c;

@@ -66,8 +66,12 @@ float vsamc_compute_tau_max(const vsamc_coupler *c, float sigma);
 void vsamc_eval_elastic(const vsamc_coupler *c, float phi, float sigma, vsamc_elastic *out);
 /* Stiffness at zero deflection S0(sigma) = tau_max c n / (2 pi). */
 float vsamc_eval_stiffness0(const vsamc_coupler *c, float sigma);
-/* Solves K(phi, sigma) = tau for phi with |phi_bar| <= 1; returns 1 if tau was outside the range
- * (phi saturated at +-100 %), else 0. */
+/* Largest |phi_bar| the inversion returns: a torque beyond K(+-0.95) saturates there, where
+ * psi > 0 still (psi = 0 at +-100 %, the coupler's torque maximum). */
+#define VSAMC_PHI_BAR_SAT 0.95f
+
+/* Solves K(phi, sigma) = tau for phi with |phi_bar| <= VSAMC_PHI_BAR_SAT; returns 1 if tau was
+ * outside that range (phi saturated at +-VSAMC_PHI_BAR_SAT), else 0. */
 int32_t vsamc_invert_elastic(const vsamc_coupler *c, float tau, float sigma, float *phi);
 
 typedef struct {
