@@ -131,7 +131,8 @@ RUNTIME_PARAMETERS: tuple[RuntimeParameter, ...] = (
     RuntimeParameter("cs_rtol", "1", 1e-6, 1e-12,
                      "Relative tolerance of the Co-Simulation Dormand-Prince 5(4) integrator"),
     RuntimeParameter("cs_atol", "1", 1e-8, 1e-15,
-                     "Absolute tolerance of the Co-Simulation Dormand-Prince 5(4) integrator"),
+                     "Absolute tolerance of the Co-Simulation Dormand-Prince 5(4) integrator, "
+                     "per unit of each state's nominal"),
     RuntimeParameter("cs_max_step", "s", 1e-3, 1e-9,
                      "Largest internal Co-Simulation integrator step (also bounds event "
                      "detection)"),

@@ -7,6 +7,7 @@ rules, analytic solution), never from codegen's own output.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import math
@@ -227,6 +228,10 @@ RULE_CASES = [
     ("no-description", _set("k", description=None), "k", "description"),
     ("event-indicator-output", _set("crossing", causality="output"), "crossing",
      "event_indicator"),
+    # a nominal is a positive finite typical magnitude of a Real
+    ("nominal-integer", _set("n_cross", nominal=2.0), "n_cross", "only a Real"),
+    ("nominal-zero", _set("x", nominal=0.0), "x", "must be a finite number > 0"),
+    ("nominal-negative", _set("v", nominal=-1.0), "v", "must be a finite number > 0"),
 ]
 
 
@@ -729,6 +734,58 @@ def test_end_to_end_build_validate_simulate(tmp_path: Path, osc_manifest: Path, 
                           start_values={"k": 9.0}, output=["x", "omega0"])
     np.testing.assert_allclose(result["x"], _analytic_x(result["time"], k=9.0), atol=2e-4)
     assert result["omega0"][-1] == pytest.approx(3.0)
+
+
+def test_state_nominals_reach_the_xml_the_api_and_the_cs_error_control(tmp_path: Path) -> None:
+    """nominal = 1024 on both states: written to the FMI 2.0/3.0 XML, returned by
+    GetNominalsOfContinuousStates (1 for states without one), and the Co-Simulation
+    integrator's absolute tolerance is per unit of nominal: the run with cs_atol = 2^-30 is
+    bit for bit the run of the unscaled FMU with cs_atol = 2^-30 * 1024 = 2^-20 (exact in
+    binary), and differs from the unscaled run at 2^-30."""
+    from fmpy import extract, instantiate_fmu
+
+    def build(name: str, nominal: float | None) -> Path:
+        variables = osc_variables()
+        if nominal is not None:
+            for v in variables:
+                if v["name"] in ("x", "v"):
+                    v["nominal"] = nominal
+        d = tmp_path / name
+        d.mkdir()
+        (d / "model.c").write_text(OSC_C, encoding="utf-8")
+        build_fmus([str(write_manifest(d, OSC_MODEL, variables))], out=d / "build")
+        return d / "build" / "fmus"
+
+    scaled, plain = build("scaled", 1024.0), build("plain", None)
+    for version, xpath in (("2", "//ScalarVariable[@name='x']/Real"), ("3", "//Float64[@name='x']")):
+        with zipfile.ZipFile(scaled / f"fmi{version}" / "CgOscillator.fmu") as zf:
+            node = _xml(zf.read("modelDescription.xml")).xpath(xpath)[0]
+        assert float(node.get("nominal")) == 1024.0
+    for fmus, want in ((scaled, [1024.0, 1024.0]), (plain, [1.0, 1.0])):
+        path = str(fmus / "fmi2" / "CgOscillator.fmu")
+        md = read_model_description(path)
+        unzipdir = extract(path)
+        fmu = instantiate_fmu(unzipdir, md, fmi_type="ModelExchange")
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        nominals = (ctypes.c_double * 2)()
+        assert fmu.getNominalsOfContinuousStates(nominals, 2) == 0
+        assert list(nominals) == want
+        fmu.terminate()
+        fmu.freeInstance()
+
+    def cs_run(fmus: Path, atol: float) -> np.ndarray:
+        res = simulate_fmu(str(fmus / "fmi2" / "CgOscillator.fmu"), fmi_type="CoSimulation",
+                           stop_time=3.0, output_interval=0.25, output=["x"],
+                           start_values={"cs_atol": atol, "cs_rtol": 1e-12, "cs_max_step": 1.0})
+        return res["x"]
+
+    x_scaled = cs_run(scaled, 2.0**-30)
+    np.testing.assert_array_equal(x_scaled, cs_run(plain, 2.0**-20))
+    x_tight = cs_run(plain, 2.0**-30)
+    assert np.abs(x_scaled - x_tight).max() > 1e-9
+    np.testing.assert_allclose(x_scaled, _analytic_x(np.arange(13) * 0.25), atol=1e-3)
 
 
 def test_shipped_sources_compile_on_their_own(tmp_path: Path, osc_manifest: Path) -> None:

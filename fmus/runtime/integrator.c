@@ -66,13 +66,14 @@ int dopri5_start(Dopri5 *s, Dopri5Rhs f, void *ctx, double t, const double *x)
 }
 
 static double weighted_rms(const double *v, const double *a, const double *b, size_t n,
-                           double rtol, double atol)
+                           double rtol, double atol, const double *atol_scale)
 {
     double sum = 0.0;
     size_t i;
     if (n == 0) return 0.0;
     for (i = 0; i < n; i++) {
-        double sc = atol + rtol * fmax(fabs(a[i]), b ? fabs(b[i]) : 0.0);
+        double sc = atol * (atol_scale ? atol_scale[i] : 1.0)
+                    + rtol * fmax(fabs(a[i]), b ? fabs(b[i]) : 0.0);
         double q = v[i] / sc;
         sum += q * q;
     }
@@ -81,8 +82,8 @@ static double weighted_rms(const double *v, const double *a, const double *b, si
 
 double dopri5_initial_step(const Dopri5 *s, double rtol, double atol, double max_step)
 {
-    double d0 = weighted_rms(s->y0, s->y0, NULL, s->n, rtol, atol);
-    double d1 = weighted_rms(s->k[0], s->y0, NULL, s->n, rtol, atol);
+    double d0 = weighted_rms(s->y0, s->y0, NULL, s->n, rtol, atol, s->atol_scale);
+    double d1 = weighted_rms(s->k[0], s->y0, NULL, s->n, rtol, atol, s->atol_scale);
     double h = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
     if (s->n == 0) h = max_step;
     return fmin(h, max_step);
@@ -138,7 +139,7 @@ int dopri5_step(Dopri5 *s, Dopri5Rhs f, void *ctx, double t0, double t_end,
             for (i = 0; i < n; i++)
                 yt[i] = hs * (E1 * k[0][i] + E3 * k[2][i] + E4 * k[3][i] + E5 * k[4][i] +
                               E6 * k[5][i] + E7 * k[6][i]);
-            err = weighted_rms(yt, y0, y1, n, rtol, atol);
+            err = weighted_rms(yt, y0, y1, n, rtol, atol, s->atol_scale);
             for (i = 0; i < n; i++)
                 if (!isfinite(y1[i])) err = INFINITY;
         }

@@ -26,6 +26,7 @@ typedef struct {
     double *dense[5];    /* coefficients of the continuous extension of the last step */
     double t0, t1;       /* interval of the last accepted step */
     bool dense_ready;    /* dense[] computed for [t0, t1] */
+    const double *atol_scale; /* per-state factor of atol (the states' nominals); NULL: 1 */
     /* statistics */
     unsigned long n_accepted, n_rejected, n_rhs;
 } Dopri5;
@@ -46,7 +47,8 @@ double dopri5_initial_step(const Dopri5 *s, double rtol, double atol, double max
 /* Take one accepted step from (t0 = s->t1 of the previous step or the start
    point) of at most *h (updated to the size actually taken on return) and
    never beyond t_end.  Error control: the weighted RMS norm of the embedded
-   error estimate, with weights atol + rtol * max(|y0_i|, |y1_i|), must be
+   error estimate, with weights atol nom_i + rtol * max(|y0_i|, |y1_i|) (nom_i =
+   atol_scale[i], 1 without), must be
    <= 1.  *h_next receives the proposed size of the next step.  On return
    s->y1 holds the new solution and s->k[6] = f(t1, y1); the caller then calls
    dopri5_advance() to make the end point the start of the next step (FSAL).

@@ -126,9 +126,12 @@
  * THE INTEGRATOR (Co-Simulation; integrator.c)
  *   Dormand-Prince 5(4), 5th-order solution propagated, FSAL, adaptive step
  *   size: a step is accepted when the RMS over the states of
- *   err_i / (atol + rtol * max(|x_i(t)|, |x_i(t+h)|)) is <= 1, where err_i is
- *   the embedded 4th/5th-order difference, rtol = cs_rtol, atol = cs_atol
- *   (both parameters of every FMU, see codegen/MANIFEST.md); so rtol/atol
+ *   err_i / (atol nom_i + rtol * max(|x_i(t)|, |x_i(t+h)|)) is <= 1, where
+ *   err_i is the embedded 4th/5th-order difference, rtol = cs_rtol, atol =
+ *   cs_atol (both parameters of every FMU, see codegen/MANIFEST.md) and nom_i
+ *   the state's nominal (manifest `nominal`, 1 by default; what
+ *   GetNominalsOfContinuousStates returns, so an ME master scaling its
+ *   absolute tolerances the usual way integrates alike); so rtol/atol
  *   bound the local error per step, not the global error.  The internal step
  *   never exceeds cs_max_step nor the end of the communication step; the
  *   proposed step size is carried over from one DoStep to the next.  The
@@ -645,6 +648,7 @@ RtInstance *rt_instantiate(const char *fn, RtFmiVersion version, RtInterface kin
         rt_free(I);
         return NULL;
     }
+    I->ode.atol_scale = MI->state_nominal;   /* atol is per unit of each state's nominal */
     strcpy(I->name, name);
     reset_values(I);
     I->state = RT_INSTANTIATED;
