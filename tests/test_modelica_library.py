@@ -185,6 +185,22 @@ def test_state_starts_agree_with_fmu() -> None:
             assert flat[s].unit == by[s].unit, (model, s)
 
 
+@pytest.mark.parametrize("model, cls", [("ExoskeletonPlant", "ExoVSA.Exoskeleton.ExoskeletonPlant"),
+                                        ("HumanArm", "ExoVSA.Human.HumanArm"),
+                                        ("MagneticVSAJoint", "ExoVSA.Joint.MagneticVSAJoint")])
+def test_state_nominals_agree_with_fmu(model: str, cls: str) -> None:
+    """A state the FMU gives a nominal (the scale of its absolute tolerance) carries the same
+    nominal in the Modelica model (state of the same name), and no other state has one."""
+    flat = flatten([program()], cls)
+    mo = {name.split(".")[-1]: flat[name] for name in flat.states}
+    md = read_model_description(str(fmu_path(model, "2")))
+    fmu = {v.name: float(v.nominal) for v in md.modelVariables if v.nominal is not None}
+    for name, nominal in fmu.items():
+        assert name in mo, (model, name)
+        assert mo[name].nominal is not None and _value(mo[name].nominal) == nominal, (model, name)
+    assert {n for n, s in mo.items() if s.nominal is not None} == set(fmu), model
+
+
 def test_generated_declarations_are_up_to_date() -> None:
     assert tools.stale_files() == [], "run python modelica/exovsa_tools.py"
 

@@ -9,8 +9,8 @@ model MotorSide "Motor rotor with gearbox input: J_tot, viscous B_m + beta B_vsm
   parameter Real k_t(unit = "N.m/A") "Torque constant k_t (Eq. 6.1)";
   input Real i_motor(unit = "A") "Motor current";
   ExoVSA.Interfaces.Flange_b flange "Motor shaft to the gear (angle theta_m)";
-  Real theta_m(unit = "rad") "Motor angle theta_m";
-  Real omega_m(unit = "rad/s") "Motor speed";
+  Real theta_m(unit = "rad", nominal = 100) "Motor angle theta_m (nominal: the FMU manifest's, n = 270 times the link side)";
+  Real omega_m(unit = "rad/s", nominal = 100) "Motor speed (nominal: the FMU manifest's)";
   Real tau_m(unit = "N.m") "Motor torque tau_m = k_t i_motor (Eq. 6.1)";
 equation
   theta_m = flange.phi;
