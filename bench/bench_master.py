@@ -99,15 +99,16 @@ def admittance(stop: float) -> None:
     for label, opts, solver in runs_of:
         simulate(me, options=opts, solver=solver)
         runs = []
-        for _ in range(3):            # wall time and CPU time of this process (shared machine)
-            c0 = time.process_time()
+        for _ in range(3):            # the native run, and the whole call with its set-up
+            c0 = time.perf_counter()
             r = simulate(me, options=opts, solver=solver)
-            runs.append((r, time.process_time() - c0))
-        r, cpu = min(runs, key=lambda rc: rc[0].wall_time)
+            runs.append((r, time.perf_counter() - c0))
+        r, call = min(runs, key=lambda rc: rc[0].wall_time)
         best[(opts, solver)] = r
         st, n = r.stats, r.stats["cs_steps"]
         print(f"  {label:44s} {r.wall_time * 1e3:8.2f} ms  {r.real_time_factor:6.0f}x real time "
-              f"(CPU {stop / cpu:5.0f}x; issue target >= 200x)")
+              f"(issue target >= 200x; whole simulate() call incl. unpacking and loading "
+              f"{call * 1e3:.0f} ms, {stop / call:.0f}x)")
         print("      per sample: " + ", ".join(
             f"{k} {st[key] / n:.2f}" for k, key in (
                 ("steps", "steps"), ("RHS", "rhs_evaluations"), ("roots", "root_evaluations"),

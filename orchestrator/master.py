@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -148,6 +149,18 @@ class Result:
         return span / self.wall_time if self.wall_time > 0 else float("inf")
 
 
+def _extract_runtime(fmu: Path, dest: Path) -> None:
+    """Unpack what running the FMU needs: ``binaries/`` (the shared library and any library
+    next to it) and ``resources/`` (its resource URI). Sources, documentation and the XML
+    (already read by the system loader) stay in the archive: unpacking the whole FMU was
+    most of a short run's set-up time. One copy per instance, so FMUs that keep globals run
+    as separate instances."""
+    with zipfile.ZipFile(fmu) as zf:
+        members = [n for n in zf.namelist() if n.startswith(("binaries/", "resources/"))]
+        zf.extractall(dest, members)
+    (dest / "resources").mkdir(parents=True, exist_ok=True)
+
+
 def _binary(unzipdir: Path, identifier: str) -> Path:
     path = unzipdir / "binaries" / "linux64" / f"{identifier}.so"
     if not path.is_file():
@@ -163,9 +176,9 @@ SOLVER_CODES = {"cvode": 0, "ros34pw2": 1, "ros23": 2}
 SOLVER_METHODS = {
     "cvode": "SUNDIALS CVODE BDF, Newton, dense direct, restarted at events",
     "ros34pw2": "Rosenbrock-W ROS34PW2 (Rang & Angermann 2005, order 3(2)), lagged "
-                "difference-quotient Jacobian, SUNDIALS dense LU",
+                "difference-quotient Jacobian, dense LU with partial pivoting",
     "ros23": "Rosenbrock-W pair of MATLAB's ode23s (Shampine & Reichelt 1997, order 2(3)), "
-             "lagged difference-quotient Jacobian, SUNDIALS dense LU",
+             "lagged difference-quotient Jacobian, dense LU with partial pivoting",
 }
 
 
@@ -196,7 +209,7 @@ def simulate(system: System, record: list[Ref] | None = None,
         for name in names:
             inst = system.fmus[name]
             unzip = tmp / name
-            fmpy.extract(str(inst.path), str(unzip))
+            _extract_runtime(inst.path, unzip)
             so = _binary(unzip, inst.identifier)
             uri = (unzip / "resources").resolve().as_uri()
             check(lib.exo_master_add_fmu(

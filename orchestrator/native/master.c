@@ -68,7 +68,8 @@
  * them in continuous-time mode) unless an event indicator changed sign through the new
  * inputs.  Absolute tolerances are atol times each state's nominal (both solvers).
  * Measured on thesis.admittance_constant (bench/bench_master.py): CVODE 4 steps and a
- * restart per 1 ms sample, ~40x real time; ode23s 1.3 steps, ~170x.
+ * restart per 1 ms sample, ~50x real time; ode23s 1.3 steps, ~250x (with the FMI-call
+ * batching below and OPT_SAMPLED_READS).
  *
  * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
  * input port writes slot + signal table + noise table to an FMU input.  The continuous
