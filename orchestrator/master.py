@@ -29,7 +29,8 @@ from orchestrator.paths import BUILD_DIR, REPO_ROOT
 from orchestrator.system import Ref, System
 
 NATIVE_SRC = REPO_ROOT / "orchestrator" / "native" / "master.c"
-NATIVE_SOURCES = (NATIVE_SRC, NATIVE_SRC.with_name("rosw.c"), NATIVE_SRC.with_name("rosw.h"))
+NATIVE_SOURCES = (NATIVE_SRC, NATIVE_SRC.with_name("rosw.c"), NATIVE_SRC.with_name("rosw.h"),
+                  NATIVE_SRC.with_name("fmi3_adapter.c"), NATIVE_SRC.with_name("fmi_api.h"))
 NATIVE_DIR = BUILD_DIR / "native"
 SUNDIALS_DIR = BUILD_DIR / "sundials" / "usr"
 SUNDIALS_LIB = SUNDIALS_DIR / "lib" / "x86_64-linux-gnu" / "libsundials_cvode.a"
@@ -108,6 +109,7 @@ def _lib() -> ctypes.CDLL:
             "exo_master_new": (P, []),
             "exo_master_error": (C, [P]),
             "exo_master_add_fmu": (I, [P, C, C, C, C, C, I, S, S, D]),
+            "exo_master_set_fmi_version": (I, [P, I, I]),
             "exo_master_set_start": (I, [P, I, I, U, D]),
             "exo_master_add_table": (I, [P, DP, DP, S, I]),
             "exo_master_add_slot": (I, [P, I, I, U, I]),
@@ -161,10 +163,14 @@ def _extract_runtime(fmu: Path, dest: Path) -> None:
     (dest / "resources").mkdir(parents=True, exist_ok=True)
 
 
-def _binary(unzipdir: Path, identifier: str) -> Path:
-    path = unzipdir / "binaries" / "linux64" / f"{identifier}.so"
+_PLATFORM = {"2": "linux64", "3": "x86_64-linux"}   # binaries/<platform>/ of FMI 2.0 / 3.0
+
+
+def _binary(unzipdir: Path, identifier: str, version: str = "2") -> Path:
+    path = unzipdir / "binaries" / _PLATFORM[version] / f"{identifier}.so"
     if not path.is_file():
-        raise MasterError(f"{path} does not exist (the FMU has no linux64 binary)")
+        raise MasterError(f"{path} does not exist (the FMU has no {_PLATFORM[version]} "
+                          "binary)")
     return path
 
 
@@ -210,12 +216,15 @@ def simulate(system: System, record: list[Ref] | None = None,
             inst = system.fmus[name]
             unzip = tmp / name
             _extract_runtime(inst.path, unzip)
-            so = _binary(unzip, inst.identifier)
-            uri = (unzip / "resources").resolve().as_uri()
-            check(lib.exo_master_add_fmu(
+            so = _binary(unzip, inst.identifier, inst.fmi_version)
+            resources = (unzip / "resources").resolve()
+            # FMI 2.0 takes the resources as a file URI, FMI 3.0 as a directory path
+            uri = resources.as_uri() if inst.fmi_version == "2" else f"{resources}{os.sep}"
+            k = check(lib.exo_master_add_fmu(
                 m, name.encode(), str(so).encode(), inst.identifier.encode(), inst.guid.encode(),
                 uri.encode(), 0 if inst.kind == "ME" else 1, inst.n_states,
                 inst.n_event_indicators, float(inst.period or 0.0)), f"FMU {name}")
+            check(lib.exo_master_set_fmi_version(m, k, int(inst.fmi_version)), f"FMU {name}")
             for pname, value in inst.parameters.items():
                 v = inst.variables[pname]
                 check(lib.exo_master_set_start(m, index[name], _TYPE_CODE[v.type], v.vr,

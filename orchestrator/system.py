@@ -19,7 +19,8 @@ A system file::
     [fmus.plant]
     model = "ExoskeletonPlant"    # a project model (build/fmus/fmi<version>/), or
     # path = "some.fmu"           # an FMU file, relative to this file
-    fmi_version = "2"             # project models only (default "2")
+    fmi_version = "2"             # project models: "2" (default) or "3"; a path's FMU
+                                  # version is read from the file (both run natively)
     kind = "ME"                   # "ME" (integrated by the master) or "CS" (stepped)
     # period = 1e-3               # CS: sample period (s)
     parameters = { M_payload = 1.1 }
@@ -96,6 +97,7 @@ _TOP_KEYS = {"system", "fmus", "connections", "signals", "noise", "record", "eve
 _EVENT_KEYS = {"time", "set", "value"}
 _TYPE_NAMES = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer",
                "Boolean": "Boolean"}
+_EXCHANGED = frozenset(_TYPE_NAMES.values())
 
 
 @dataclass
@@ -262,18 +264,16 @@ def _read_fmu(name: str, spec: Mapping[str, Any], base: Path, problems: list[str
         problems.append(f"{where}: cannot read {path}: {exc}")
         return None
     version = "3" if md.fmiVersion.startswith("3") else "2"
-    if version != "2":
-        problems.append(f"{where}: {path} is an FMI {md.fmiVersion} FMU; the native master "
-                        "loads FMI 2.0 binaries (use fmi_version = \"2\")")
-        return None
     iface = md.modelExchange if kind == "ME" else md.coSimulation
     if iface is None:
         problems.append(f"{where}: {path} has no {'Model Exchange' if kind == 'ME' else 'Co-Simulation'}"
                         " interface")
         return None
     variables = {
-        v.name: Var(v.name, int(v.valueReference), _TYPE_NAMES.get(v.type, v.type), v.causality,
-                    v.variability, v.start)
+        v.name: Var(v.name, int(v.valueReference),
+                    # an FMI 3.0 array variable is not a scalar the master can exchange
+                    f"{v.type}[]" if getattr(v, "dimensions", None) else
+                    _TYPE_NAMES.get(v.type, v.type), v.causality, v.variability, v.start)
         for v in md.modelVariables
     }
     inputs = {n for n, v in variables.items() if v.causality == "input"}
@@ -325,6 +325,11 @@ def _ref(text: Any, fmus: Mapping[str, FmuInstance], where: str, problems: list[
     if v is None:
         problems.append(f"{where}: FMU {fmu!r} has no variable {var!r}"
                         f"{_closest(var, list(fmus[fmu].variables))}")
+        return None
+    if v.type not in _EXCHANGED:
+        problems.append(f"{where}: {fmu}.{var} is of type {v.type}; the native master "
+                        "exchanges scalar Real, Integer and Boolean variables (FMI 3.0: "
+                        "Float64, Int32, Boolean)")
         return None
     return Ref(fmu, var), v
 

@@ -108,7 +108,9 @@ def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = root / "build"
     build_fmus([str(lin / "manifest.toml"), str(gain / "manifest.toml")], out=out)
     return {"MsLin": out / "fmus" / "fmi2" / "MsLin.fmu",
-            "MsGain": out / "fmus" / "fmi2" / "MsGain.fmu"}
+            "MsGain": out / "fmus" / "fmi2" / "MsGain.fmu",
+            "MsLin3": out / "fmus" / "fmi3" / "MsLin.fmu",
+            "MsGain3": out / "fmus" / "fmi3" / "MsGain.fmu"}
 
 
 SOLVERS = ["cvode", "ros34pw2", "ros23"]
@@ -118,15 +120,22 @@ SOLVERS = ["cvode", "ros34pw2", "ros23"]
 GLOBAL_TOL = {"cvode": 1e-7, "ros34pw2": 1e-7, "ros23": 5e-7}
 
 
+# FMI versions of the two FMUs: both 2.0, both 3.0 (through orchestrator/native/fmi3_adapter.c)
+# and one of each in the same system
+VERSIONS = [("", ""), ("3", "3"), ("", "3")]
+
+
+@pytest.mark.parametrize("versions", VERSIONS, ids=["fmi2", "fmi3", "fmi2+fmi3"])
 @pytest.mark.parametrize("solver", SOLVERS)
-def test_two_coupled_linear_me_fmus_match_the_matrix_exponential(test_fmus: dict,
-                                                                 solver: str) -> None:
+def test_two_coupled_linear_me_fmus_match_the_matrix_exponential(test_fmus: dict, solver: str,
+                                                                 versions: tuple[str, str]
+                                                                 ) -> None:
     a1, b1, a2, b2 = 0.5, 2.0, 1.5, -3.0
     sysd = {
         "system": {"stop": 4.0, "output_interval": 0.01, "rtol": 1e-9, "atol": 1e-12},
-        "fmus": {"A": {"path": str(test_fmus["MsLin"]),
+        "fmus": {"A": {"path": str(test_fmus["MsLin" + versions[0]]),
                        "parameters": {"a": a1, "b": b1, "x": 1.0}},
-                 "B": {"path": str(test_fmus["MsLin"]),
+                 "B": {"path": str(test_fmus["MsLin" + versions[1]]),
                        "parameters": {"a": a2, "b": b2, "x": -0.5}}},
         "connections": [{"from": "A.x", "to": "B.u"}, {"from": "B.x", "to": "A.u"}],
         "record": {"variables": ["A.x", "B.x", "A.u"]},
@@ -158,14 +167,17 @@ def test_step_signal_is_a_time_event(test_fmus: dict, solver: str) -> None:
     assert res.stats["time_events"] >= 1
 
 
+@pytest.mark.parametrize("versions", VERSIONS, ids=["fmi2", "fmi3", "fmi2+fmi3"])
 @pytest.mark.parametrize("solver", SOLVERS)
-def test_sampled_controller_matches_discrete_closed_form(test_fmus: dict, solver: str) -> None:
+def test_sampled_controller_matches_discrete_closed_form(test_fmus: dict, solver: str,
+                                                         versions: tuple[str, str]) -> None:
     a, b, k_gain, h, ref_value, x0 = 0.8, 2.0, 1.2, 0.05, 0.3, 1.0
     sysd = {
         "system": {"stop": 2.0, "output_interval": h, "rtol": 1e-10, "atol": 1e-12},
-        "fmus": {"plant": {"path": str(test_fmus["MsLin"]),
+        "fmus": {"plant": {"path": str(test_fmus["MsLin" + versions[0]]),
                            "parameters": {"a": a, "b": b, "x": x0}},
-                 "ctrl": {"path": str(test_fmus["MsGain"]), "kind": "CS", "period": h,
+                 "ctrl": {"path": str(test_fmus["MsGain" + versions[1]]), "kind": "CS",
+                          "period": h,
                           "parameters": {"K": k_gain, "ref": ref_value}}},
         "connections": [{"from": "plant.x", "to": "ctrl.meas"},
                         {"from": "ctrl.u", "to": "plant.u"}],
@@ -270,6 +282,56 @@ def test_a_value_the_fmu_rejects_stops_the_run_with_its_reason() -> None:
         simulate(build_system(sysd))
     msg = str(err.value)
     assert "FMU 'plant': setting" in msg and "above its maximum 1" in msg, msg
+
+
+def test_fmi3_scenario_equals_fmi2_bit_for_bit() -> None:
+    """thesis.admittance_constant (plant and arm ME, controller CS at 1 ms; Real, Integer and
+    Boolean connections) from the FMI 3.0 builds of the same C runs exactly as from the FMI
+    2.0 builds: the adapter passes values, events and steps through unchanged."""
+    import copy
+
+    from orchestrator.scenario import load_scenario
+    from orchestrator.system import apply_overrides
+
+    sc = load_scenario("thesis.admittance_constant")
+    runs = {}
+    for version in ("2", "3"):
+        raw = apply_overrides(copy.deepcopy(sc.system_raw), ["system.stop=1.5"])
+        for spec in raw["fmus"].values():
+            spec["fmi_version"] = version
+        system = build_system(raw)
+        assert {f.fmi_version for f in system.fmus.values()} == {version}
+        runs[version] = simulate(system)
+    assert runs["2"].stats == runs["3"].stats
+    for name, values in runs["2"].values.items():
+        np.testing.assert_array_equal(values, runs["3"][name], err_msg=name)
+    assert np.ptp(runs["3"]["plant.theta_p"]) > 0.1 and runs["3"]["ctl.faults"].max() == 0
+
+
+def test_variables_the_master_cannot_exchange_are_named(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    """An FMI 3.0 variable of another type (here the arm's tau_act read as Float32) or an
+    array variable is refused at loading, naming the variable and what is supported."""
+    import orchestrator.system as system_mod
+
+    real_read = system_mod.read_model_description
+
+    def patched(path: str, *args: Any, **kw: Any) -> Any:
+        md = real_read(path, *args, **kw)
+        for v in md.modelVariables:
+            if v.name == "tau_act" and "HumanArm" in str(path):
+                v.type = "Float32"
+            if v.name == "tau_h" and "HumanArm" in str(path):
+                v.dimensions = [object()]
+        return md
+
+    monkeypatch.setattr(system_mod, "read_model_description", patched)
+    sysd = _plant_arm(0.1)
+    for spec in sysd["fmus"].values():
+        spec["fmi_version"] = "3"
+    msg = _errors(sysd)
+    assert "arm.tau_act is of type Float32" in msg and "Float64, Int32, Boolean" in msg, msg
+    assert "arm.tau_h is of type Float64[]" in msg, msg
 
 
 # ---------------------------------------------------------------------------------------

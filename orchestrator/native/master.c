@@ -6,7 +6,8 @@
  * event times) and configures this loop through the exo_master_* functions; the loop then
  * runs without Python:
  *
- *  - FMU binaries (FMI 2.0) are loaded with dlopen and called directly;
+ *  - FMU binaries (FMI 2.0, and FMI 3.0 through the adapters of fmi3_adapter.c behind the
+ *    same call table, fmi_api.h) are loaded with dlopen and called directly;
  *  - the continuous states of all Model Exchange FMUs form one vector integrated by
  *    SUNDIALS CVODE (BDF, Newton iteration, dense direct linear solver, difference-quotient
  *    Jacobian), with the event indicators of all ME FMUs as CVODE root functions (state
@@ -85,7 +86,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2FunctionTypes.h"
+#include "fmi_api.h"
 #include "rosw.h"
 
 #include <cvode/cvode.h>
@@ -113,33 +114,6 @@ enum {
 enum { SOLVER_CVODE = 0, SOLVER_ROS34PW2 = 1, SOLVER_ROS23 = 2 };
 #define JAC_MAX_AGE 50              /* steps, CVODE's default msbj (CVLS_MSBJ = 51) */
 
-typedef struct {
-    fmi2InstantiateTYPE *instantiate;
-    fmi2FreeInstanceTYPE *free_instance;
-    fmi2SetupExperimentTYPE *setup_experiment;
-    fmi2EnterInitializationModeTYPE *enter_init;
-    fmi2ExitInitializationModeTYPE *exit_init;
-    fmi2TerminateTYPE *terminate;
-    fmi2GetRealTYPE *get_real;
-    fmi2GetIntegerTYPE *get_integer;
-    fmi2GetBooleanTYPE *get_boolean;
-    fmi2SetRealTYPE *set_real;
-    fmi2SetIntegerTYPE *set_integer;
-    fmi2SetBooleanTYPE *set_boolean;
-    /* Model Exchange */
-    fmi2SetTimeTYPE *set_time;
-    fmi2SetContinuousStatesTYPE *set_states;
-    fmi2GetContinuousStatesTYPE *get_states;
-    fmi2GetNominalsOfContinuousStatesTYPE *get_nominals;
-    fmi2GetDerivativesTYPE *get_derivatives;
-    fmi2GetEventIndicatorsTYPE *get_event_indicators;
-    fmi2EnterEventModeTYPE *enter_event_mode;
-    fmi2NewDiscreteStatesTYPE *new_discrete_states;
-    fmi2EnterContinuousTimeModeTYPE *enter_continuous_time_mode;
-    fmi2CompletedIntegratorStepTYPE *completed_integrator_step;
-    /* Co-Simulation */
-    fmi2DoStepTYPE *do_step;
-} Fmi2Api;
 
 typedef struct {
     int type;
@@ -169,6 +143,8 @@ typedef struct {
     size_t n_starts, cap_starts;
     int initialized;
     double next_event_time;       /* ME: FMU time event, INFINITY if none */
+    int fmi3;                     /* an FMI 3.0 FMU: api holds the fmi3_adapter.c adapters */
+    void *fns3;                   /* FMI 3.0: its functions (fmi3_adapter_load) */
 } Fmu;
 
 typedef struct {
@@ -341,6 +317,19 @@ EXO_API Master *exo_master_new(void)
     Master *m = (Master *)calloc(1, sizeof(Master));
     if (m) m->opt = OPT_ALL;
     return m;
+}
+
+/* The FMU added as index fmu is an FMI 3.0 FMU (version 3) or FMI 2.0 (2, the default);
+   for FMI 3.0 the resource argument of exo_master_add_fmu is the resources directory path
+   (with a trailing slash) instead of a file URI.  -1 for a bad index or version. */
+EXO_API int exo_master_set_fmi_version(Master *m, int fmu, int version)
+{
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus || (version != 2 && version != 3)) {
+        set_error(m, "FMU index %d or FMI version %d out of range", fmu, version);
+        return -1;
+    }
+    m->fmus[fmu].fmi3 = version == 3;
+    return 0;
 }
 
 /* OPT_* bits (default OPT_ALL; 0 = the plain path). */
@@ -952,6 +941,23 @@ static int load_fmu(Master *m, Fmu *f)
     if (!f->lib) {
         set_error(m, "FMU '%s': cannot load %s: %s", f->name, f->lib_path, dlerror());
         return -1;
+    }
+    if (f->fmi3) {
+        char why[256];
+        fmi3_adapter_unload(f->fns3);
+        f->fns3 = fmi3_adapter_load(f->lib, f->kind == KIND_ME, a, why, sizeof why);
+        if (!f->fns3) {
+            set_error(m, "FMU '%s' (FMI 3.0): %s", f->name, why);
+            return -1;
+        }
+        f->c = fmi3_adapter_instantiate(f->fns3, f->name, f->kind == KIND_ME, f->guid,
+                                        f->resource_uri, fmu_logger, f);
+        if (!f->c) {
+            set_error(m, "FMU '%s': fmi3Instantiate%s failed", f->name,
+                      f->kind == KIND_ME ? "ModelExchange" : "CoSimulation");
+            return -1;
+        }
+        return 0;
     }
 #define LOAD(field, name) *(void **)(&a->field) = sym(m, f, name, 1)
     LOAD(instantiate, "fmi2Instantiate");
@@ -1859,6 +1865,7 @@ EXO_API void exo_master_free(Master *m)
     if (!m) return;
     for (i = 0; i < m->n_fmus; ++i) {
         free(m->fmus[i].starts);
+        fmi3_adapter_unload(m->fmus[i].fns3);
         if (m->fmus[i].lib) dlclose(m->fmus[i].lib);
     }
     for (i = 0; i < m->n_tables; ++i) {
