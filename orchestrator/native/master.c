@@ -871,7 +871,7 @@ static int jac(realtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user, N_V
     long int nst = 0, ncf = 0;
     realtype h = 0.0;
     double *yv = N_VGetArrayPointer(y), *w = N_VGetArrayPointer(tmp1);
-    double fnorm, min_inc, srur;
+    double min_inc;
     size_t i, j;
     (void)tmp3;
     CVodeGetNumSteps(m->cvode, &nst);
@@ -887,16 +887,13 @@ static int jac(realtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user, N_V
     m->n_jac++;
     if (CVodeGetErrWeights(m->cvode, tmp1) < 0) return -1;
     CVodeGetCurrentStep(m->cvode, &h);
-    srur = sqrt(UNIT_ROUNDOFF);
-    fnorm = N_VWrmsNorm(fy, tmp1);
-    min_inc = fnorm != 0.0 ? 1000.0 * fabs(h) * UNIT_ROUNDOFF * (double)n * fnorm : 1.0;
+    min_inc = rosw_dq_floor(h, n, N_VWrmsNorm(fy, tmp1));
     for (j = 0; j < n; ++j) {
         const double yj = yv[j];
-        double inc = srur * fabs(yj);
+        const double inc = rosw_dq_increment(yj, w[j], min_inc);
         double *col = SUNDenseMatrix_Column(J, (sunindextype)j);
         const double *fv = N_VGetArrayPointer(fy);
         const double *f2 = N_VGetArrayPointer(tmp2);
-        if (min_inc / w[j] > inc) inc = min_inc / w[j];
         yv[j] = yj + inc;
         if (rhs(t, y, tmp2, user)) {
             yv[j] = yj;

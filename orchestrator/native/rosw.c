@@ -140,21 +140,30 @@ static double wrms(const double *v, const double *w, size_t n)
     return sqrt(s / (double)n);
 }
 
+double rosw_dq_floor(double h, size_t n, double fnorm)
+{
+    return fnorm != 0.0 ? 1000.0 * fabs(h) * DBL_EPSILON * (double)n * fnorm : 1.0;
+}
+
+double rosw_dq_increment(double y, double w, double floor)
+{
+    const double inc = sqrt(DBL_EPSILON) * fabs(y);
+    return floor / w > inc ? floor / w : inc;
+}
+
 int rosw_jacobian(Rosw *r, RoswRhs f, void *user, double t, const double *y, const double *f0,
                   double h, double dt_max)
 {
     const size_t n = r->n;
     const double srur = sqrt(DBL_EPSILON);
-    double fnorm, min_inc, dt;
+    double min_inc, dt;
     size_t i, j;
     if (h == 0.0) h = r->h_next;
     weights(r, y, NULL, r->wt);
-    fnorm = wrms(f0, r->wt, n);
-    min_inc = fnorm != 0.0 ? 1000.0 * fabs(h) * DBL_EPSILON * (double)n * fnorm : 1.0;
+    min_inc = rosw_dq_floor(h, n, wrms(f0, r->wt, n));
     memcpy(r->ystage, y, n * sizeof(double));
     for (j = 0; j < n; ++j) {
-        double inc = srur * fabs(y[j]);
-        if (min_inc / r->wt[j] > inc) inc = min_inc / r->wt[j];
+        const double inc = rosw_dq_increment(y[j], r->wt[j], min_inc);
         r->ystage[j] = y[j] + inc;
         r->n_rhs++;
         if (f(t, r->ystage, r->fstage, user) < 0) return -1;

@@ -95,6 +95,14 @@ void rosw_free(Rosw *r);
 void rosw_invalidate_jacobian(Rosw *r);
 
 /*
+ * CVODE's difference-quotient increments (cvLsDenseDQJac), used by rosw_jacobian and by the
+ * master's CVODE Jacobian callback: the floor d_min = 1000 |h| eps n ||f||_wrms (1 when
+ * ||f|| = 0), and for column j  d_j = max(sqrt(eps) |y_j|, d_min / w_j), w the error weights.
+ */
+double rosw_dq_floor(double h, size_t n, double fnorm);
+double rosw_dq_increment(double y, double w, double floor);
+
+/*
  * Difference-quotient Jacobian J = df/dy and f_t at (t, y) with f0 = f(t, y): column j from
  * f(t, y + d_j e_j) with CVODE's increment (cvLsDenseDQJac: d_j = max(sqrt(eps) |y_j|,
  * d_min w_j^-1), d_min = 1000 |h| eps n ||f0||, w the error weights), f_t from f(t + dt, y)
