@@ -199,6 +199,43 @@ def test_sampled_controller_matches_discrete_closed_form(test_fmus: dict, solver
     assert res.stats["cs_steps"] == round(2.0 / h) + 1     # t = 0, h, ..., stop
 
 
+@pytest.mark.parametrize("solver", ["ros23", "ros34pw2"])
+def test_output_instants_between_samples(test_fmus: dict, solver: str) -> None:
+    """A P controller sampled every 50 ms, outputs every 5 ms: between samples the plant
+    x' = -a x + b u_k has the exact solution x_k e^{-a tau} + b u_k (1 - e^{-a tau}) / a.
+    ros23 reads the outputs inside a step from its continuous extension (fewer steps than
+    output intervals); ros34pw2, which has none here, ends a step at each of them."""
+    a, b, k_gain, h, ref, x0 = 0.8, 2.0, 1.2, 0.05, 0.3, 1.0
+    sysd = {
+        "system": {"stop": 2.0, "output_interval": 0.005, "rtol": 1e-8, "atol": 1e-10},
+        "fmus": {"plant": {"path": str(test_fmus["MsLin"]),
+                           "parameters": {"a": a, "b": b, "x": x0}},
+                 "ctrl": {"path": str(test_fmus["MsGain"]), "kind": "CS", "period": h,
+                          "parameters": {"K": k_gain, "ref": ref}}},
+        "connections": [{"from": "plant.x", "to": "ctrl.meas"},
+                        {"from": "ctrl.u", "to": "plant.u"}],
+        "record": {"variables": ["plant.x", "ctrl.u"]},
+    }
+    res = simulate(build_system(sysd), solver=solver)
+    t = res.time
+    k = np.minimum(np.floor(t / h + 1e-9).astype(int), round(2.0 / h))
+    xk, uk = np.empty(k.max() + 1), np.empty(k.max() + 1)
+    xk[0] = x0
+    for j in range(len(xk)):
+        uk[j] = -k_gain * (xk[j] - ref)
+        if j + 1 < len(xk):
+            xk[j + 1] = math.exp(-a * h) * xk[j] + b * uk[j] * (1 - math.exp(-a * h)) / a
+    tau = t - k * h
+    x_ref = xk[k] * np.exp(-a * tau) + b * uk[k] * (1 - np.exp(-a * tau)) / a
+    assert len(t) == 401
+    np.testing.assert_allclose(res["plant.x"], x_ref, atol=2e-7)
+    np.testing.assert_allclose(res["ctrl.u"], uk[k], atol=1e-6)   # held between samples
+    if solver == "ros23":
+        assert res.stats["steps"] < 400               # steps span several output instants
+    else:
+        assert res.stats["steps"] >= 400              # one per output interval at least
+
+
 # ---------------------------------------------------------------------------------------
 # plant + arm: joint ME integration against a fine-step Co-Simulation
 

@@ -210,3 +210,4 @@ def test_auto_solver_and_unknown_solver(ball_fmu: Path) -> None:
     fixed = build_system({"system": {"stop": 0.1, "solver": "ros34pw2"},
                           "fmus": {"ball": {"path": str(ball_fmu)}}})
     assert fixed.integrator == "ros34pw2"
+

@@ -62,7 +62,8 @@
  * controllers: it carries nothing across the jumps of the held controller outputs but its
  * step size, so nothing restarts at a sample; the difference-quotient Jacobian is reused
  * across samples (W-methods keep their order with any matrix) and remade when a step is
- * rejected with an old one; output instants inside a segment end a step (no interpolant);
+ * rejected with an old one; output instants inside a step are read from the ode23s pair's
+ * continuous extension (rosw_dense), with ROS34PW2 (none here) they end a step;
  * state events are located inside an accepted step by the Illinois method on re-steps from
  * its start.  OPT_CONT_INPUTS (with a Rosenbrock-W solver): after a sample that changed only
  * continuous-time Real inputs of the ME FMUs, no event iteration (FMI 2.0 allows setting
@@ -1654,13 +1655,15 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
             m->n_time_events++;
             if (any_me && me_event_iteration(m, t, x, 1, &terminate)) goto done;
         } else if (m->rosw) {
-            /* one-step Rosenbrock-W steps to t_next; an output instant inside ends a step
-               (there is no interpolant), state events are located inside the step */
+            /* one-step Rosenbrock-W steps to t_next; output instants inside a step come
+               from the ode23s continuous extension (ROS34PW2: an output instant ends a
+               step), state events are located inside the step */
             int state_event = 0, step_event = 0, time_event = 0;
             const size_t nxb = m->nx * sizeof(double);
+            const int dense = m->solver == SOLVER_ROS23;   /* has a continuous extension */
             for (;;) {
                 double t_lim = t_next, h_taken = 0.0, t_new;
-                if (row < rows) {
+                if (row < rows && !dense) {
                     t_out = t0 + (double)row * dt_out;
                     if (t_out > t + eps && t_out < t_next - eps) t_lim = t_out;
                 }
@@ -1689,6 +1692,28 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
                         state_event = 1;
                     }
                     memcpy(m->g_old, m->g_new, m->nz * sizeof(double));
+                }
+                /* output instants inside the step: its continuous extension (the step's
+                   stages are those of the last attempt, except after an event search, which
+                   tried other sizes: then the step to the event is made once more) */
+                if (dense && row < rows && t0 + (double)row * dt_out < t_new - eps) {
+                    const double h_step = t_new - t;
+                    if (state_event) {
+                        double err = 0.0;
+                        if (rosw_attempt(m->rosw, rosw_rhs, m, t, m->x_save, m->f0, h_step,
+                                         &err) < 0) goto done;
+                    }
+                    while (row < rows) {
+                        t_out = t0 + (double)row * dt_out;
+                        double sfrac;
+                        if (t_out >= t_new - eps) break;
+                        sfrac = (t_out - t) / h_step;
+                        rosw_dense(m->rosw, m->x_save, h_step, sfrac > 0.0 ? sfrac : 0.0, xtmp);
+                        m->left_limit = 1;
+                        if (set_continuous(m, t_out, xtmp)) goto done;
+                        if (record_row(m, t_out, out + row * m->n_records)) goto done;
+                        row++;
+                    }
                 }
                 if (set_continuous(m, t_new, x)) goto done;
                 for (i = 0; i < m->n_fmus; ++i) {

@@ -364,6 +364,16 @@ int rosw_attempt(Rosw *r, RoswRhs f, void *user, double t, const double *y, cons
     return 0;
 }
 
+int rosw_dense(const Rosw *r, const double *y0, double h, double s, double *out)
+{
+    const double d = r->tab.gamma;
+    const double p1 = s * (1.0 - s) / (1.0 - 2.0 * d), p2 = s * (s - 2.0 * d) / (1.0 - 2.0 * d);
+    size_t i;
+    if (r->tab.kind != ROSW_KIND_ODE23S) return -1;
+    for (i = 0; i < r->n; ++i) out[i] = y0[i] + h * (p1 * r->k[0][i] + p2 * r->k[1][i]);
+    return 0;
+}
+
 /* Initial step (Hairer, Norsett & Wanner, Solving ODEs I, II.4, first part of the
    algorithm): 0.01 ||y|| / ||f|| in the error weights. */
 static double initial_step(Rosw *r, const double *y, const double *f0)

@@ -132,4 +132,12 @@ int rosw_attempt(Rosw *r, RoswRhs f, void *user, double t, const double *y, cons
 int rosw_step(Rosw *r, RoswRhs f, void *user, double t, double *y, const double *f0,
               double h_limit, double *h_taken);
 
+/*
+ * Continuous extension of the last attempt (of size h from y0, accepted or not): the state
+ * at t + s h, 0 <= s <= 1, into out (n).  The ode23s pair has one (Shampine & Reichelt 1997,
+ * MATLAB's ntrp23s, order 2 like the solution: y0 + h (s (1 - s) k1 + s (s - 2 d) k2) /
+ * (1 - 2 d), equal to ynew at s = 1); returns 0, or -1 for ROS34PW2, which has none here.
+ */
+int rosw_dense(const Rosw *r, const double *y0, double h, double s, double *out);
+
 #endif
