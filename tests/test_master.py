@@ -371,6 +371,37 @@ def test_variables_the_master_cannot_exchange_are_named(monkeypatch: pytest.Monk
     assert "arm.tau_h is of type Float64[]" in msg, msg
 
 
+@pytest.mark.parametrize("version, first", [("2", "fmi2FreeInstance"),
+                                            ("3", "fmi3FreeInstance")])
+def test_a_binary_without_an_fmi_function_is_named(test_fmus: dict, tmp_path: Path,
+                                                   version: str, first: str) -> None:
+    """The FMU's shared library replaced by one that exports only the instantiate function:
+    the run stops before instantiating, naming the library and the first missing function."""
+    import subprocess
+    import zipfile
+
+    entry = "fmi2Instantiate" if version == "2" else "fmi3InstantiateModelExchange"
+    (tmp_path / "stub.c").write_text(f"void {entry}(void) {{}}\n")
+    so = tmp_path / "MsLin.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-o", str(so), str(tmp_path / "stub.c")],
+                   check=True)
+    src = test_fmus["MsLin" if version == "2" else "MsLin3"]
+    platform = "linux64" if version == "2" else "x86_64-linux"
+    broken = tmp_path / "MsLin.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(broken, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == f"binaries/{platform}/MsLin.so":
+                data = so.read_bytes()
+            zout.writestr(item, data)
+    sysd = {"system": {"stop": 0.1}, "fmus": {"P": {"path": str(broken)}},
+            "record": {"variables": ["P.x"]}}
+    with pytest.raises(MasterError) as err:
+        simulate(build_system(sysd))
+    assert "FMU 'P':" in str(err.value) and f"has no function {first}" in str(err.value), \
+        str(err.value)
+
+
 # ---------------------------------------------------------------------------------------
 # the loader's errors
 

@@ -317,7 +317,7 @@ void *fmi3_adapter_load(void *lib, int me, Fmi2Api *api, char *err, size_t err_l
     }
 #undef LOAD3
     if (missing) {
-        snprintf(err, err_len, "the FMU library does not export %s", missing);
+        snprintf(err, err_len, "has no function %s", missing);
         free(f);
         return NULL;
     }

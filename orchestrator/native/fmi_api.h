@@ -41,8 +41,8 @@ typedef struct {
 
 /* FMI 3.0: resolve the fmi3* functions of the FMU library `lib` for Model Exchange
  * (me != 0) or Co-Simulation, fill *api with the adapters and return the table the
- * instance needs (free with fmi3_adapter_unload), NULL when a function is missing (its
- * name in err). */
+ * instance needs (free with fmi3_adapter_unload), NULL when a function is missing (err:
+ * "has no function <name>"). */
 void *fmi3_adapter_load(void *lib, int me, Fmi2Api *api, char *err, size_t err_len);
 void fmi3_adapter_unload(void *fns);
 

@@ -945,7 +945,7 @@ static int load_fmu(Master *m, Fmu *f)
         fmi3_adapter_unload(f->fns3);
         f->fns3 = fmi3_adapter_load(f->lib, f->kind == KIND_ME, a, why, sizeof why);
         if (!f->fns3) {
-            set_error(m, "FMU '%s' (FMI 3.0): %s", f->name, why);
+            set_error(m, "FMU '%s': %s %s", f->name, f->lib_path, why);
             return -1;
         }
         f->c = fmi3_adapter_instantiate(f->fns3, f->name, f->kind == KIND_ME, f->guid,
