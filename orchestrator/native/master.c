@@ -1035,16 +1035,23 @@ static int read_cs_slots(Master *m, double t, int only_fmu, int *changed)
     return 0;
 }
 
+/* OPT_SAMPLED_READS: the ME outputs only CS FMUs read, once per sample instant (before
+   the inputs of the due CS FMUs are written). */
+static int read_sampled_slots(Master *m, double t)
+{
+    const ReadPlan *sp = &m->sampled_plan;
+    size_t k;
+    if (!(m->opt & OPT_SAMPLED_READS)) return 0;
+    if (read_plan(m, sp, -1, t, m->plan_buf)) return -1;
+    for (k = 0; k < sp->n; ++k) m->slot_value[sp->order[k]] = m->plan_buf[k];
+    return 0;
+}
+
 static int write_cs_ports(Master *m, double t, int only_fmu)
 {
     size_t p;
     WriteBatch b;
     b.n = 0;
-    if (m->opt & OPT_SAMPLED_READS) {      /* the ME outputs only CS FMUs read, now */
-        const ReadPlan *sp = &m->sampled_plan;
-        if (read_plan(m, sp, -1, t, m->plan_buf)) return -1;
-        for (p = 0; p < sp->n; ++p) m->slot_value[sp->order[p]] = m->plan_buf[p];
-    }
     for (p = 0; p < m->n_ports; ++p) {
         const Port *port = &m->ports[p];
         if (m->fmus[port->ref.fmu].kind != KIND_CS) continue;
@@ -1504,7 +1511,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     for (i = 0; i < 2; ++i) {
         if (run_schedule(m, t0)) goto done;
         if (read_cs_slots(m, t0, -1, NULL)) goto done;
-        if (write_cs_ports(m, t0, -1)) goto done;
+        if (read_sampled_slots(m, t0) || write_cs_ports(m, t0, -1)) goto done;
     }
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
@@ -1565,6 +1572,7 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
             /* scheduled parameter changes of CS FMUs: before their first step at or after
                the change's time */
             if (apply_param_events(m, t, eps, KIND_CS)) goto done;
+            if (read_sampled_slots(m, t)) goto done;
             for (i = 0; i < m->n_fmus; ++i) {   /* Jacobi: all due FMUs see the same inputs */
                 Fmu *f = &m->fmus[i];
                 if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps &&
