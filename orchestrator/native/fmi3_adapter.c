@@ -321,8 +321,7 @@ void *fmi3_adapter_load(void *lib, int me, Fmi2Api *api, char *err, size_t err_l
         free(f);
         return NULL;
     }
-    memset(api, 0, sizeof *api);
-    api->instantiate = NULL;   /* fmi3_adapter_instantiate instead (other arguments) */
+    memset(api, 0, sizeof *api);   /* instantiate stays NULL: fmi3_adapter_instantiate */
     api->free_instance = a_free_instance;
     api->setup_experiment = a_setup_experiment;
     api->enter_init = a_enter_init;
