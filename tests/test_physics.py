@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
+from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 
 from orchestrator.paths import fmu_path
@@ -130,13 +130,13 @@ def test_coupler_slips_to_next_pole_pair(fmi_type: str) -> None:
 
 # ---- exoskeleton plant ------------------------------------------------------------------------
 
-LOSSLESS = {"T_cg": 0.0, "T_cp": 0.0, "B_m": 0.0, "B_vsm": 0.0, "B_p": 0.0, "eta_g": 1.0,
+LOSSLESS = {"T_cg": 0.0, "T_cp": 0.0, "B_m": 0.0, "B_vsm": 0.0, "B_p": 0.0, "eta_wg": 1.0,
             "eta_back": 1.0, "init_mode": 0}
 
 
 def plant_energy(res: np.ndarray, p: dict) -> np.ndarray:
-    """Kinetic + VSM (integral of Eq. 3.10) + gravity energy, with eta_g = 1 so that the
-    motor sees tau_vsm / n (Eq. 3.12 with beta = 1/n^2)."""
+    """Kinetic + VSM (integral of Eq. 3.10) + gravity energy, with eta_wg = 1 so that the
+    motor sees tau_vsm / n (Eq. 3.12 with beta = 1/(eta n^2) = 1/n^2)."""
     J_link = p["J_p"] + p["M_payload"] * p["l_M"] ** 2
     th = res["theta_m"] / p["n_gear"] - res["theta_p"]
     V_vsm = 15.13 / 4 * th**4 + 2.319e-16 / 3 * th**3 + 1.596 / 2 * th**2 - 5.151e-17 * th
@@ -165,7 +165,7 @@ def test_plant_conserves_energy_without_friction_and_damping(payload: float) -> 
 
 def test_plant_loses_energy_with_friction() -> None:
     p = {**TABLE_3_4, "M_payload": 0.0}
-    start = {"init_mode": 0, "eta_g": 1.0, "eta_back": 1.0, "theta_p": 0.5, "theta_m": 54.0}
+    start = {"init_mode": 0, "eta_wg": 1.0, "eta_back": 1.0, "theta_p": 0.5, "theta_m": 54.0}
     res = simulate_fmu(str(fmu_path("ExoskeletonPlant", "2")), fmi_type="CoSimulation",
                        stop_time=2.0, start_values=start, output_interval=1e-3, step_size=1e-3,
                        output=["theta_m", "omega_m", "theta_p", "omega_p"])
@@ -200,7 +200,7 @@ def test_plant_jacobian_matches_linear_model_eq_4_3() -> None:
 
     M = 0.5
     with instance("ExoskeletonPlant", "2", "ME",
-                  params={**LOSSLESS, "eta_g": 0.65, "M_payload": M}) as inst:
+                  params={**LOSSLESS, "eta_wg": 0.19, "M_payload": M}) as inst:
         md = inst.md
         ders = [d.variable for d in md.derivatives]
         states = [d.variable.derivative for d in md.derivatives]
@@ -211,7 +211,7 @@ def test_plant_jacobian_matches_linear_model_eq_4_3() -> None:
         nx = len(states)
         dx = (ctypes.c_double * nx)()
         inst.fmu.getDerivatives(dx, nx)
-    n, kL, beta = 270.0, 1.596, 0.65 / 270.0**2
+    n, kL, beta = 270.0, 1.596, 1.0 / (0.19 * 270.0**2)   # default: beta = 1/(eta_wg n^2)
     J_link = 0.0013 + M * 0.185**2
     G = (0.07493 * 0.2 + M * 0.185) * 9.82
     J_tot = 1.5702e-6
@@ -223,6 +223,64 @@ def test_plant_jacobian_matches_linear_model_eq_4_3() -> None:
     scale = np.maximum(1.0, np.abs(expected))
     # eta_back = 1: no self-locking blend, so Eq. 4.3 holds exactly
     np.testing.assert_allclose(jac / scale, expected / scale, atol=1e-5)
+
+
+# Table 3.4's motor-side components (kg m^2), gear ratios and efficiencies
+J_M, J_VSM, J_MG, J_WG, J_WW = 1.108e-6, 2.7e-5, 4.8e-6, 4.56e-6, 2.4e-5
+N1, N_TOT, ETA_WG, ETA_MG = 5.4, 270.0, 0.19, 0.7
+
+
+def test_table_3_4_j_tot_follows_from_eq_3_13_only_with_the_dividing_convention() -> None:
+    """Eq. 3.13 with every reflected inertia divided by its stage's efficiency gives Table
+    3.4's J_tot = 1.5702e-6 (to its 5 printed digits); multiplying (beta = eta/n^2) does not.
+    This is what decides the plant's default efficiency convention."""
+    divide = J_M + (J_MG + J_WG) / (ETA_MG * N1**2) + (J_VSM + J_WW) / (ETA_WG * N_TOT**2)
+    multiply = J_M + (J_MG + J_WG) * ETA_MG / N1**2 + (J_VSM + J_WW) * ETA_WG / N_TOT**2
+    starts = {v.name: v.start for v in read_model_description(
+        str(fmu_path("ExoskeletonPlant", "2"))).modelVariables}
+    j_tot = float(starts["J_tot"])
+    assert abs(divide - j_tot) < 0.5e-10          # half a unit of the last printed digit
+    assert abs(multiply - j_tot) > 100 * 0.5e-10  # 15 % off
+    assert (int(starts["efficiency_convention"]), int(starts["efficiency_source"])) == (1, 1)
+
+
+@pytest.mark.parametrize("convention, source, expected", [
+    (1, 1, 1.0 / (ETA_WG * N_TOT**2)),            # default: Table 3.4 eta_wg, dividing
+    (1, 2, 1.0 / (ETA_WG * ETA_MG * N_TOT**2)),
+    (2, 3, 0.65 / N_TOT**2),                      # the plant before issue 12 (Appendix C)
+    (2, 2, ETA_WG * ETA_MG / N_TOT**2)])
+def test_beta_follows_the_selected_convention(convention: int, source: int,
+                                              expected: float) -> None:
+    beta = evaluate("ExoskeletonPlant", {"efficiency_convention": convention,
+                                          "efficiency_source": source}, ["beta"])["beta"]
+    assert beta == pytest.approx(expected, rel=1e-12)
+
+
+def test_dividing_convention_refuses_zero_efficiency() -> None:
+    with pytest.raises(FMICallException):
+        evaluate("ExoskeletonPlant", {"eta_wg": 0.0}, ["beta"])
+    # the multiplying convention accepts it (a gear that passes nothing)
+    assert evaluate("ExoskeletonPlant", {"eta_wg": 0.0, "efficiency_convention": 2},
+                    ["beta"])["beta"] == 0.0
+
+
+@pytest.mark.parametrize("convention, source, settles", [(1, 1, True), (2, 3, False)])
+def test_motor_input_1A_settles(convention: int, source: int, settles: bool) -> None:
+    """Section 3.2.3's motor-input test (1 A, M = 1.1 kg, from rest): with beta = 1/(eta n^2)
+    the arm rises and settles below the horizontal, where the motor torque through the gear
+    balances the payload (k_t i eta_wg n = 1.44 N m against a 2.15 N m gravity amplitude:
+    sin(theta_p) ~ 0.6-0.7); with the old beta = eta_g/n^2 it swings over the top."""
+    res = simulate_fmu(str(fmu_path("ExoskeletonPlant", "2")), stop_time=3.0,
+                       output_interval=5e-3,
+                       start_values={"M_payload": 1.1, "input_mode": 1, "init_mode": 1,
+                                     "i_cmd": 1.0, "efficiency_convention": convention,
+                                     "efficiency_source": source}, output=["theta_p"])
+    th = res["theta_p"]
+    if settles:
+        assert 0.5 < th[-1] < math.pi / 2 and np.max(th) < 1.0
+        assert np.ptp(th[res["time"] > 2.0]) < 0.02
+    else:
+        assert np.max(th) > math.pi
 
 
 def test_worm_gear_self_locks() -> None:

@@ -14,6 +14,8 @@
  * co-simulated with sampled controllers and linearised for the gain design, both of which
  * need a right-hand side that is continuous and differentiable in the states.
  *
+ * Efficiency: beta = 1/(eta n^2) with eta = eta_wg (default; see efficiency() below).
+ *
  * Worm-gear self-locking (sections 3.2.3, 6.1): Eq. 3.12 reflects n beta tau_vsm onto the
  * motor.  That holds while the motor drives the load (power motor -> link, omega_m and
  * tau_vsm of equal sign).  When the link would back-drive the motor the worm gear passes
@@ -47,14 +49,28 @@
 
 #define PLANT_TWO_PI 6.283185307179586476925286766559
 
+/* Efficiency eta of Eq. 3.12's beta (fmus/models/README.md, "Efficiency"):
+ * efficiency_source 1 = eta_wg (Table 3.4; the stage whose reflected inertia Eq. 3.13
+ * divides by to give Table 3.4's J_tot; default), 2 = eta_wg eta_mg (Table 3.4, both
+ * stages), 3 = eta_g (Appendix C's feed-forward constant). */
 static double efficiency(const ModelData *m)
 {
-    return (m->i[I_efficiency_source] == 2) ? m->r[R_eta_wg] * m->r[R_eta_mg] : m->r[R_eta_g];
+    switch (m->i[I_efficiency_source]) {
+    case 2: return m->r[R_eta_wg] * m->r[R_eta_mg];
+    case 3: return m->r[R_eta_g];
+    default: return m->r[R_eta_wg];
+    }
 }
 
+/* beta of Eqs. 3.12/3.13.  efficiency_convention 1 (default): beta = 1/(eta n^2), the
+ * driven gear divides by its efficiency, which is the convention that reproduces Table
+ * 3.4's J_tot from Eq. 3.13; 2: beta = eta/n^2 (Appendix C's beta = eta_g/n^2 line, the
+ * controller's internal number; the pre-issue-12 plant default with efficiency_source 3). */
 static double beta_of(const ModelData *m)
 {
-    return efficiency(m) / (m->r[R_n_gear] * m->r[R_n_gear]);   /* Eq. 3.12, Appendix C */
+    const double n2 = m->r[R_n_gear] * m->r[R_n_gear];
+    const double eta = efficiency(m);
+    return (m->i[I_efficiency_convention] == 2) ? eta / n2 : 1.0 / (eta * n2);
 }
 
 static double link_inertia(const ModelData *m)
@@ -172,6 +188,12 @@ int model_validate(const ModelData *m, char *msg, size_t len)
     if (positive(m, R_omega_eps_p, "omega_eps_p", "friction regularisation", msg, len)) return 1;
     if (positive(m, R_omega_eps_lock, "omega_eps_lock", "self-locking blend", msg, len)) return 1;
     if (positive(m, R_tau_eps_lock, "tau_eps_lock", "self-locking blend", msg, len)) return 1;
+    if (m->i[I_efficiency_convention] != 2 && !(efficiency(m) > 0.0)) {
+        snprintf(msg, len, "the gear efficiency selected by efficiency_source %d must be > 0 "
+                 "when beta = 1/(eta n^2) (efficiency_convention 1), got %g",
+                 (int)m->i[I_efficiency_source], efficiency(m));
+        return 1;
+    }
     if (!(m->r[R_g] >= 0.0)) {
         snprintf(msg, len, "g must be >= 0 (Table 3.4)");
         return 1;

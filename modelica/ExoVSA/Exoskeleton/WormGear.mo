@@ -1,7 +1,7 @@
 within ExoVSA.Exoskeleton;
 model WormGear "Massless gear train n_gear with the thesis' efficiency factor and worm-gear self-locking (Eq. 3.12 term n beta tau_vsm)"
   parameter Real n_gear(unit = "1") "Total gear ratio n (Eq. 3.12)";
-  parameter Real beta(unit = "1") "Gear efficiency factor beta = eta/n^2 (Eq. 3.12)";
+  parameter Real beta(unit = "1") "Gear efficiency factor beta of Eq. 3.12 (1/(eta n^2) by default)";
   parameter Real eta_back(unit = "1") "Back-driving factor (assumption; 0 = self-locking)";
   parameter Real omega_eps_lock(unit = "rad/s") "Regularisation speed of the power-flow blend (assumption)";
   parameter Real tau_eps_lock(unit = "N.m") "Regularisation torque of the power-flow blend (assumption)";
@@ -22,7 +22,8 @@ equation
 motor; that holds while the motor drives the load. When the link would back-drive the
 motor the worm gear passes only eta_back of it (0 = self-locking, sections 3.2.3/6.1):
 tau_reflected = (w + (1 - w) eta_back) n beta tau_vsm with the smooth power-flow weight
-w = 0.5 (1 + tanh(omega_m/omega_eps_lock) tanh(tau_vsm/tau_eps_lock)) (assumption). Note that
-the thesis multiplies by the efficiency in both directions (n beta = eta/n); kept as
-written because its parameters were fitted with it.</p></html>"));
+w = 0.5 (1 + tanh(omega_m/omega_eps_lock) tanh(tau_vsm/tau_eps_lock)) (assumption). With the
+default beta = 1/(eta n^2) the driven gear divides the load torque by its efficiency
+(n beta = 1/(eta n)), the convention under which Eq. 3.13 reproduces Table 3.4's J_tot
+(fmus/models/README.md, Efficiency).</p></html>"));
 end WormGear;
