@@ -551,3 +551,20 @@ def test_manifest_starts_equal_the_library_presets() -> None:
                 assert float(starts[f]) == pytest.approx(c[f], rel=1e-6), (manifest.parent.name, f)
                 checked += 1
     assert checked >= 8 * 4
+
+
+@pytest.mark.parametrize("theta_d, limit, faulted", [
+    (0.85, 0.8, True), (0.85, 0.9, False), (0.75, 0.8, False)])
+def test_deflection_monitor_limit_is_a_parameter(theta_d: float, limit: float,
+                                                 faulted: bool) -> None:
+    """theta_d_max (SAFETY_FAULT_DEFLECTION = 0x8) is an FMU parameter: a held VSM deflection
+    theta_m/n - theta_p (Eq. 4.15) beyond it latches the fault, inside it does not."""
+    fmu = controller_fmu("PositionControl", "2")
+    theta_p = 0.5
+    res = simulate_fmu(fmu, stop_time=0.05, output_interval=1e-3,
+                       start_values={"input_units": 1, "theta_d_max": limit,
+                                     "theta_p_in": theta_p,
+                                     "theta_m_in": 270.0 * (theta_p + theta_d),
+                                     "theta_ref_ext": theta_p, "reference": 1},
+                       output=["faults"])
+    assert bool(int(res["faults"][-1]) & 0x8) is faulted

@@ -4,7 +4,7 @@
  *
  * The configuration is the manifest's constant `configuration` (an EXO_PRESET_*); the tunable
  * parameters of the FMU (M_a, B_a, G_a, advantage, tau_pay_hand, tau_pay_init, lqri_G_p, gain set,
- * input units, Ts; reference = 1 selects theta_ref_ext as the high level) are written over the preset, in float, as the firmware stores them.  model_sample is the control
+ * the monitor limits theta_d_max and omega_m_max, input units, Ts; reference = 1 selects theta_ref_ext as the high level) are written over the preset, in float, as the firmware stores them.  model_sample is the control
  * interrupt: raw counts (or calibrated values) in, duty/dir/enable/current out.
  */
 #include <stddef.h>
@@ -29,6 +29,8 @@ static int32_t fill_params(const ModelData *m, exo_params *p)
     p->tau_pay_hand = (float)m->r[R_tau_pay_hand];
     p->tau_pay_init = (float)m->r[R_tau_pay_init];
     p->lqri_G_p = (float)m->r[R_lqri_G_p];
+    p->theta_d_max = (float)m->r[R_theta_d_max];
+    p->omega_m_max = (float)m->r[R_omega_m_max];
     p->gain_update_every = m->i[I_gain_update_every];
     if (m->i[I_reference] == 1) p->high_level = EXO_HIGH_EXTERNAL; /* theta_ref_ext */
     return 0;
