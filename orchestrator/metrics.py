@@ -49,45 +49,65 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
                     amplitude: float, f0: float, f1: float, duration: float,
                     start_time: float = 0.0, method: str = "linear",
                     level: float = 10.0 ** (-3.0 / 20.0)) -> dict[str, float]:
-    """-3 dB bandwidth from a chirp tracking run, as thesis section 4.3 reads it off its
-    Figs. 4.8, 4.12 and 4.13.
+    """-3 dB bandwidth from a chirp tracking run, read as thesis sections 4.2/4.3 read it off
+    Figs. 4.8, 4.12 and 4.13: measured where it is seen, never bounded by the chirp.
 
-    The reference is ``bias + amplitude sin(phi(t))``; every cycle of the reference (between
-    its upward crossings of ``bias``) gives one "maximum position", ``max(y) - bias`` over the
-    cycle. The bandwidth is the instantaneous chirp frequency (rad/s) of the first cycle whose
-    maximum falls below ``level * amplitude`` (-3 dB: 0.708 of 1 rad). When no cycle falls below
-    it, the thesis takes the frequency of the cycle with the smallest maximum ("the maximum
-    position does not go below 0.708 rad, therefore the bandwidth will be considered as the
-    frequency at 33 seconds"); ``below_3db`` says which rule applied. When even the smallest
-    maximum reaches the full ``amplitude`` (to 0.1 %) (no attenuation anywhere) that rule would pick noise;
-    the loop then followed to the end of the chirp and the bandwidth is reported as the chirp's
-    end frequency, a lower bound (``at_least`` = 1; the thesis' "more than 2 pi rad/s" of
-    section 4.2). Cycles are taken at their peak time; the last, incomplete cycle is ignored.
+    The reference is ``bias + amplitude sin(phi(t))``; every complete cycle of the reference
+    (between its upward crossings of ``bias``) gives one "maximum position", ``max(y) - bias``
+    over the cycle, taken at its peak time. The -3 dB point is the instantaneous chirp frequency
+    (rad/s) of the first cycle whose maximum falls below ``level * amplitude`` (-3 dB: 0.708
+    of 1 rad). ``status``:
+
+    - ``1`` (measured): a cycle after the first falls below -3 dB; ``bandwidth_rad_s`` is its
+      frequency;
+    - ``0`` (not reached within the chirp): no analysed cycle falls below -3 dB;
+      ``bandwidth_rad_s`` is NaN and ``bound_rad_s`` the frequency of the last analysed cycle,
+      a lower bound (the bandwidth is above it);
+    - ``-1`` (below the chirp start): already the first cycle is below -3 dB (the thesis'
+      LQRI at M = 5 kg, "lower than 0.063 rad/s"); ``bandwidth_rad_s`` is NaN and
+      ``bound_rad_s`` the frequency of that first cycle, an upper bound.
+
+    Beside it, the thesis' own fallback reading of section 4.3 ("the maximum position does not
+    go below 0.708 rad, therefore the bandwidth will be considered as the frequency at 33
+    seconds"): ``min_peak_frequency_rad_s``, the frequency of the cycle with the smallest
+    maximum (``min_peak_rad``, at ``min_peak_time_s``), and ``thesis_rule_rad_s``: the -3 dB
+    point when there is one, the smallest-maximum frequency otherwise. NaN everywhere when the
+    record holds fewer than two complete cycles (``cycles``).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     r = np.asarray(reference, dtype=float) - bias
     up = np.nonzero((r[:-1] < 0.0) & (r[1:] >= 0.0))[0] + 1
     up = up[t[up] >= start_time]
-    if len(up) < 2:
-        return {"bandwidth_rad_s": float("nan"), "below_3db": float("nan"),
-                "min_peak_rad": float("nan"), "cycles": float(max(0, len(up) - 1))}
+    nan = float("nan")
+    if len(up) < 3:
+        return {"bandwidth_rad_s": nan, "status": nan, "bound_rad_s": nan,
+                "min_peak_rad": nan, "min_peak_frequency_rad_s": nan, "min_peak_time_s": nan,
+                "thesis_rule_rad_s": nan, "bandwidth_time_s": nan,
+                "cycles": float(max(0, len(up) - 1))}
     peaks, times = [], []
     for a, b in itertools.pairwise(up):
         k = a + int(np.argmax(y[a:b]))
         peaks.append(y[k] - bias)
         times.append(t[k])
     peaks_a, times_a = np.array(peaks), np.array(times)
-    threshold = level * amplitude
-    below = np.nonzero(peaks_a < threshold)[0]
-    k = int(below[0]) if len(below) else int(np.argmin(peaks_a))
-    # to 0.1 %: the sampled peak of a followed sine lies a little below the true one
-    at_least = not len(below) and bool(peaks_a.min() >= amplitude * (1.0 - 1e-3))
-    if at_least:
-        f = chirp_frequency(np.array([start_time + duration]), f0, f1, duration, start_time,
-                            method)[0]
+
+    def w(tk: float) -> float:
+        return float(2.0 * np.pi * chirp_frequency(np.array([tk]), f0, f1, duration,
+                                                   start_time, method)[0])
+
+    below = np.nonzero(peaks_a < level * amplitude)[0]
+    k_min = int(np.argmin(peaks_a))
+    out = {"min_peak_rad": float(peaks_a[k_min]), "min_peak_time_s": float(times_a[k_min]),
+           "min_peak_frequency_rad_s": w(times_a[k_min]), "cycles": float(len(peaks_a))}
+    if not len(below):
+        out.update(bandwidth_rad_s=nan, status=0.0, bound_rad_s=w(times_a[-1]),
+                   bandwidth_time_s=nan, thesis_rule_rad_s=out["min_peak_frequency_rad_s"])
+    elif below[0] == 0:
+        out.update(bandwidth_rad_s=nan, status=-1.0, bound_rad_s=w(times_a[0]),
+                   bandwidth_time_s=float(times_a[0]), thesis_rule_rad_s=w(times_a[0]))
     else:
-        f = chirp_frequency(np.array([times_a[k]]), f0, f1, duration, start_time, method)[0]
-    return {"bandwidth_rad_s": float(2.0 * np.pi * f), "below_3db": float(len(below) > 0),
-            "min_peak_rad": float(peaks_a.min()), "bandwidth_time_s": float(times_a[k]),
-            "cycles": float(len(peaks_a)), "at_least": float(at_least)}
+        k = int(below[0])
+        out.update(bandwidth_rad_s=w(times_a[k]), status=1.0, bound_rad_s=nan,
+                   bandwidth_time_s=float(times_a[k]), thesis_rule_rad_s=w(times_a[k]))
+    return out

@@ -6,6 +6,11 @@ metrics beside the seed's value and the requirement (pass/fail, agreement with t
 the tolerance the scenario file states), the sentence on where the model legitimately differs,
 and the scenario's PNG figures (copied next to the page so the page can be moved). A scenario
 that failed to run (``error.txt``) is listed with its error.
+
+Verdict cells carry a class a reader (and a test) can rely on: ``pass`` (requirement met, agrees
+with the seed), ``fail`` (FAIL, DISAGREES), ``undetermined`` (a chirp bandwidth whose bound does
+not decide it) and ``na`` (no requirement, "no seed value", "not compared"). A metric without a
+number says why (e.g. "not reached within the chirp") instead of printing 0 or a dash.
 """
 
 from __future__ import annotations
@@ -24,7 +29,9 @@ body { font-family: sans-serif; max-width: 1100px; margin: 2em auto; color: #222
 table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.92em; }
 th, td { border: 1px solid #bbb; padding: 3px 8px; text-align: left; vertical-align: top; }
 th { background: #eee; }
-.pass { background: #d8f0d8; } .fail { background: #f6d5d5; } .na { color: #777; }
+.pass { background: #d8f0d8; } .fail { background: #f6d5d5; font-weight: bold; }
+.undetermined { background: #fdf0c8; } .na { color: #777; }
+.why { color: #555; font-size: 0.85em; }
 img { max-width: 100%; border: 1px solid #ddd; margin: 4px 0; }
 .note { background: #fff8dc; padding: 4px 8px; border-left: 3px solid #e0c060; }
 pre { white-space: pre-wrap; background: #f4f4f4; padding: 6px; }
@@ -41,10 +48,53 @@ def _fmt(v: Any) -> str:
     return html.escape(str(v))
 
 
-def _verdict(v: bool | None, yes: str = "pass", no: str = "fail") -> str:
-    if v is None:
+_CLASS = {"PASS": "pass", "AGREES": "pass", "FAIL": "fail", "DISAGREES": "fail",
+          "UNDETERMINED": "undetermined"}
+
+
+def _cell(verdict: str | None, extra: str = "") -> str:
+    """A verdict cell: the verdict word in its class (see the module docstring)."""
+    if verdict is None:
         return '<td class="na">-</td>'
-    return f'<td class="{"pass" if v else "fail"}">{yes if v else no}</td>'
+    cls = _CLASS.get(verdict, "na")
+    return f'<td class="{cls}">{html.escape(verdict)}{extra}</td>'
+
+
+def _requirement_verdict(r: dict[str, Any]) -> str | None:
+    if "requirement_verdict" in r:
+        return r["requirement_verdict"]
+    return None if r.get("pass") is None else ("PASS" if r["pass"] else "FAIL")
+
+
+def _seed_verdict(r: dict[str, Any]) -> str:
+    if "seed_verdict" in r:
+        return str(r["seed_verdict"])
+    if r.get("agrees") is None:
+        return "no seed value" if r.get("seed") is None else "not compared"
+    return "AGREES" if r["agrees"] else "DISAGREES"
+
+
+def _ours(r: dict[str, Any]) -> str:
+    unit = f' {html.escape(r["unit"])}' if r.get("unit") else ""
+    if r.get("ours") is None or not math.isfinite(float(r["ours"])):
+        text = html.escape(r.get("status") or "no value")
+        return f'<td class="na">{text}</td>'
+    extra = ""
+    if r.get("status"):
+        extra += f'<div class="why">{html.escape(r["status"])}</div>'
+    if r.get("mask_kept") is not None:
+        extra += (f'<div class="why">mask {html.escape(str(r.get("mask", "")))} kept '
+                  f'{100.0 * float(r["mask_kept"]):.0f} % of the window</div>')
+    return f'<td>{_fmt(r["ours"])}{unit}{extra}</td>'
+
+
+def _seed(r: dict[str, Any]) -> str:
+    bound = r.get("seed_bound")
+    if r.get("seed") is not None:
+        return f'<td>{_fmt(r["seed"])}</td>'
+    if bound:
+        return f'<td>{html.escape(bound["relation"])} {_fmt(bound["value"])}</td>'
+    return '<td class="na">no seed value</td>'
 
 
 def collect(results: Path) -> list[tuple[str, Path, dict[str, Any] | None, str | None]]:
@@ -92,28 +142,41 @@ def write_report(results: Path = BUILD_DIR / "scenarios", out: Path | None = Non
             continue
         c = doc["comparison"]
         rows = c["rows"]
-        n_req = [r for r in rows if r.get("pass") is not None]
-        n_pass = sum(1 for r in n_req if r["pass"])
-        n_agree = [r for r in rows if r.get("agrees") is not None]
+        req_v = [_requirement_verdict(r) for r in rows]
+        seed_v = [_seed_verdict(r) for r in rows]
+        n_req = sum(1 for v in req_v if v is not None)
+        n_cmp = sum(1 for v in seed_v if v in _CLASS)
+        req_sum = f'{req_v.count("PASS")}/{n_req} requirements met'
+        if req_v.count("FAIL"):
+            req_sum += f', <b>{req_v.count("FAIL")} FAIL</b>'
+        if req_v.count("UNDETERMINED"):
+            req_sum += f', {req_v.count("UNDETERMINED")} undetermined'
+        seed_sum = f'{seed_v.count("AGREES")}/{n_cmp} agree with the seed'
+        if seed_v.count("UNDETERMINED"):
+            seed_sum += f', {seed_v.count("UNDETERMINED")} undetermined'
+        if seed_v.count("no seed value"):
+            seed_sum += f'; {seed_v.count("no seed value")} with no seed value'
+        req_cls = "fail" if "FAIL" in req_v else "pass" if n_req else "na"
+        seed_cls = "fail" if "DISAGREES" in seed_v else "pass" if n_cmp else "na"
         summary.append(
             f'<tr><td><a href="#{anchor}">{anchor}</a></td><td>{html.escape(c["title"])}</td>'
-            f'<td>{n_pass}/{len(n_req)} requirements met</td>'
-            f'<td>{sum(1 for r in n_agree if r["agrees"])}/{len(n_agree)} agree with the seed'
-            '</td></tr>')
+            f'<td class="{req_cls}">{req_sum}</td><td class="{seed_cls}">{seed_sum}</td></tr>')
         table = [('<table><tr><th>metric</th><th>ours</th><th>seed</th><th>seed says</th>'
-                 '<th>agrees (tolerance)</th><th>requirement</th><th>pass</th></tr>')]
-        for r in rows:
+                 '<th>agrees (tolerance: why)</th><th>requirement</th><th>verdict</th></tr>')]
+        for r, rv, sv in zip(rows, req_v, seed_v, strict=True):
             req = r.get("requirement")
             req_text = "-" if not req else html.escape(
-                f'{req["relation"]} {req["value"]} ({req.get("text", "")})')
+                f'{"|ours| " if req.get("magnitude") else ""}{req["relation"]} {req["value"]} '
+                f'({req.get("text", "")})')
             tol = r.get("agree_tolerance")
-            agree_cell = _verdict(r.get("agrees"), "yes", "no")
-            if tol is not None:
-                agree_cell = agree_cell.replace("</td>", f" (&plusmn;{_fmt(tol)})</td>")
-            unit = f' {html.escape(r["unit"])}' if r.get("unit") else ""
-            table.append(f'<tr><td>{html.escape(r["key"])}</td><td>{_fmt(r["ours"])}{unit}</td>'
-                         f'<td>{_fmt(r.get("seed"))}</td><td>{html.escape(r.get("seed_text", ""))}'
-                         f'</td>{agree_cell}<td>{req_text}</td>{_verdict(r.get("pass"))}</tr>')
+            tol_text = f" (&plusmn;{_fmt(tol)})" if tol is not None else ""
+            if r.get("agree_why"):
+                tol_text += f'<div class="why">{html.escape(r["agree_why"])}</div>'
+            note = (f'<div class="why">{html.escape(r["note"])}</div>' if r.get("note") else "")
+            table.append(f'<tr id="{anchor}.{html.escape(r["key"])}">'
+                         f'<td>{html.escape(r["key"])}{note}</td>{_ours(r)}{_seed(r)}'
+                         f'<td>{html.escape(r.get("seed_text", ""))}</td>{_cell(sv, tol_text)}'
+                         f'<td>{req_text}</td>{_cell(rv)}</tr>')
         table.append("</table>")
         m = doc["metrics"]
         figs = []
@@ -142,8 +205,11 @@ def write_report(results: Path = BUILD_DIR / "scenarios", out: Path | None = Non
             f"</title><style>{_CSS}</style></head><body><h1>Scenario report</h1>"
             "<p>Co-simulation of the seeds' experiments (orchestrator/scenarios). Ours beside the "
             "seed's value and the thesis requirement (Tables 2.1/2.2); a requirement passes when "
-            "our value meets it; agreement with the seed uses the tolerance each scenario file "
-            "states.</p><table><tr><th>scenario</th><th>title</th><th>requirements</th>"
+            "our value meets it. Agreement with the seed uses a tolerance fixed in the scenario "
+            "file before the run from the seed's own uncertainty (its repeated readings, the "
+            "resolution of the printed number or of its figure reading, a stated accuracy; "
+            "rule in orchestrator/scenario.py); where the seed gives no number the table says "
+            "so.</p><table><tr><th>scenario</th><th>title</th><th>requirements</th>"
             "<th>seed</th></tr>" + "".join(summary) + "</table>" + "".join(body)
             + "</body></html>\n")
     path = out / "report.html"

@@ -27,18 +27,55 @@ A scenario file is a system description (the keys of :mod:`orchestrator.system`:
     after = 5.0                             # window [after, until] (s): after the transient
     # until = 20.0
     # mask = "abs(plant.tau_pay) > 0.5"     # only where this holds
-    # absolute = true                       # |value| (after the aggregation)
+    # absolute = true                       # |value|; only for metrics without seed/requirement
+    # scale = 100.0                         # > 0 (a negative scale would flip the sign)
     unit = "rad"
-    seed = 0.090                            # the seed's value, printed beside ours
+    seed = 0.090                            # the seed's number, printed beside ours
     seed_text = "section 4.3: MAE_0 = 0.090 rad"
-    agree = { rel = 0.5 }                   # |ours - seed| <= rel |seed| (or abs = ...)
+    agree = { abs = 0.0005, why = "printed resolution: 0.090 has three decimals" }
     requirement = { value = 0.05, relation = "<=", text = "Table 2.1: average error 0.05 rad" }
+    # requirement = { ..., magnitude = true }   # the requirement is on |ours| (e.g. an error
+    #                                           # of either sign); the signed value is shown
 
     [[plots]]                               # one PNG per entry, panels stacked like the figure
-    file = "fig_4_10.png"
+    file = "fig_4_10.png"                   # (panel keys: orchestrator/scenario_plots.py)
     title = "..."
     panels = [{ y = ["ctl.theta_ref", "plant.theta_p"], labels = ["reference", "position"],
                 ylabel = "angle [rad]" }]
+
+Verdicts (the rule every ``[[metrics]]`` entry follows)
+--------------------------------------------------------
+
+A metric has up to two verdicts, both fixed in the file before anything runs:
+
+- the requirement (``requirement``): PASS when our value meets it, FAIL otherwise (also when the
+  metric has no value); for a chirp bandwidth that was not reached, UNDETERMINED unless the
+  bound alone decides it;
+- agreement with the seed (``agree``): the tolerance is the seed's own uncertainty, never a
+  width chosen to make ours fit. It is one of, and ``why`` (required) says which and how it
+  was computed:
+
+  * the spread of the seed's repeated measurements or readings of the same quantity (e.g. two
+    numbers the seed prints for one result: e_k0 = 0.23 and 27.4 % differ by 4.1 points);
+  * the resolution of the printed number (half a unit of its last digit: 0.24 N m -> +-0.005);
+  * the resolution at which the seed read the number off its own figure (the thesis reads
+    "at 33 seconds" of a 50 s chirp to 12.57 rad/s: +-0.5 s -> +-0.126 rad/s);
+  * a stated sensor or instrument accuracy, propagated to the metric.
+
+  ``agree = { abs = a }`` or ``{ rel = r }`` (tolerance max(a, r |seed|)) needs a numeric
+  ``seed``. Where the seed states only a bound or a sign ("more than 2 pi rad/s", "below
+  0.063 rad/s", "slightly underestimates"), ``agree = { above = b }`` / ``{ below = b }``
+  (strict) takes the place of the number and ``seed`` is left out. Where the seed gives no
+  number at all (a figure, "close to zero"), ``seed`` is left out and the report says "no
+  seed value"; a ``seed`` without ``agree`` is shown but "not compared" (e.g. a different
+  setting). A stated zero ("zero overshoot") is a real zero and gets a ``seed = 0``.
+
+Verdicts never hide a sign: ``absolute`` is refused on a metric that has a seed, an ``agree``
+or a requirement (a requirement on the size of a signed error says ``magnitude = true``, and
+the signed value is what metrics.json and the report show), ``scale`` must be positive, and a
+mask's share of the window is reported beside the value (``mask_kept``). In metrics.json every
+row of ``"comparison"`` carries ``requirement_verdict`` (PASS / FAIL / UNDETERMINED / null)
+and ``seed_verdict`` (AGREES / DISAGREES / UNDETERMINED / "no seed value" / "not compared").
 
 Expressions (``derived``, ``expr``, ``mask``) are arithmetic over recorded variables
 (``plant.theta_p``; with several runs ``m0.plant.theta_p``), derived series, ``time`` and
@@ -46,7 +83,12 @@ numbers, with ``+ - * / **``, comparisons and ``abs sin cos sqrt minimum maximum
 A ``chirp_bandwidth`` metric names the input its chirp drives (``signal =
 "ctl.theta_ref_ext"``; bias, amplitude, frequencies and duration are read from that signal) and
 the response (``expr``); the bandwidth is read as thesis section 4.3 does
-(:func:`orchestrator.metrics.chirp_bandwidth`).
+(:func:`orchestrator.metrics.chirp_bandwidth`): ``read = "-3dB"`` (default) is the -3 dB point,
+NaN with ``<key>_status`` = 0 and the lower bound ``<key>_bound_rad_s`` when the chirp ends
+before it ("not reached within the chirp"), -1 and an upper bound when already the first
+cycle is below; ``read = "thesis"`` is the thesis' own reading (the -3 dB point, else the
+frequency of the smallest maximum), to compare with the thesis' numbers. The companions
+(``<key>_status``, ``<key>_min_peak_rad``, ...) are written to metrics.json as well.
 
 :func:`run_scenario` runs every run through the native master, writes ``<run>.parquet`` /
 ``.csv`` (configuration in the metadata), ``metrics.json`` (``"metrics"``: numbers;
@@ -75,7 +117,10 @@ SCENARIO_DIR = REPO_ROOT / "orchestrator" / "scenarios"
 SCENARIO_KEYS = {"scenario", "runs", "derived", "metrics", "plots"}
 _HEADER_KEYS = {"name", "title", "source", "description", "note", "fast"}
 _METRIC_KEYS = {"key", "kind", "expr", "after", "until", "mask", "absolute", "scale", "unit",
-                "seed", "seed_text", "agree", "requirement", "signal", "note"}
+                "seed", "seed_text", "agree", "requirement", "signal", "note", "read"}
+_AGREE_KEYS = {"abs", "rel", "above", "below", "why"}
+_REQUIREMENT_KEYS = {"value", "relation", "text", "magnitude"}
+CHIRP_READS = ("-3dB", "thesis")
 METRIC_KINDS = ("mean_abs", "mean", "rms", "max_abs", "final", "chirp_bandwidth")
 _RELATIONS: dict[str, Callable[[float, float], bool]] = {
     "<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
@@ -106,6 +151,8 @@ class MetricSpec:
     requirement: dict[str, Any] | None = None
     signal: str | None = None
     note: str = ""
+    read: str = "-3dB"
+    agree_why: str = ""
 
 
 @dataclass
@@ -366,14 +413,45 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
             problems.append(f"{where}: requirement needs 'value' (a number) and 'relation' (one "
                             f"of {', '.join(_RELATIONS)})")
             req = None
-        agree = m.get("agree", {})
-        if not isinstance(agree, dict) or set(agree) - {"rel", "abs"}:
-            problems.append(f"{where}: 'agree' takes 'rel' and/or 'abs'")
-            agree = {}
+        if req is not None and set(req) - _REQUIREMENT_KEYS:
+            problems.append(f"{where}: requirement: unknown key(s) "
+                            f"{', '.join(sorted(set(req) - _REQUIREMENT_KEYS))} (allowed: "
+                            f"{', '.join(sorted(_REQUIREMENT_KEYS))})")
+        if req is not None and not isinstance(req.get("magnitude", False), bool):
+            problems.append(f"{where}: requirement 'magnitude' must be true or false")
         seed = m.get("seed")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, float))):
             problems.append(f"{where}: 'seed' must be a number")
             seed = None
+        agree = m.get("agree", {})
+        agree_why = ""
+        if not isinstance(agree, dict) or set(agree) - _AGREE_KEYS:
+            problems.append(f"{where}: 'agree' takes 'abs' and/or 'rel' (with a numeric seed), "
+                            "or 'above' or 'below' (a bound the seed states), and 'why'")
+            agree = {}
+        elif agree:
+            agree_why = agree.get("why", "")
+            agree = {k2: v for k2, v in agree.items() if k2 != "why"}
+            problems.extend(_check_agree(agree, agree_why, seed, where))
+            if any(isinstance(v, bool) or not isinstance(v, (int, float))
+                   for v in agree.values()):
+                agree = {}
+        if m.get("absolute") and (seed is not None or agree or req is not None):
+            problems.append(f"{where}: 'absolute = true' with a seed, 'agree' or a requirement "
+                            "would hide the sign of the value the verdict is on; compare the "
+                            "signed value (a requirement on the size of an error: "
+                            "requirement.magnitude = true)")
+        scale = _number(m, "scale", where, problems, 1.0)
+        if scale <= 0.0:
+            problems.append(f"{where}: 'scale' must be positive (a negative scale flips the "
+                            f"sign the verdict sees), got {scale:g}")
+        read = m.get("read", "-3dB")
+        if "read" in m and kind != "chirp_bandwidth":
+            problems.append(f"{where}: 'read' is for chirp_bandwidth metrics only")
+        elif read not in CHIRP_READS:
+            problems.append(f"{where}: 'read' must be one of {', '.join(CHIRP_READS)}, "
+                            f"got {read!r}")
+            read = "-3dB"
         if kind == "chirp_bandwidth":
             sig = m.get("signal")
             chirps = [s for s in system_raw.get("signals", []) if isinstance(s, dict)
@@ -386,29 +464,33 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
             after=_number(m, "after", where, problems, -math.inf),
             until=_number(m, "until", where, problems, math.inf),
             mask=m.get("mask"), absolute=bool(m.get("absolute", False)),
-            scale=_number(m, "scale", where, problems, 1.0), unit=str(m.get("unit", "")),
+            scale=scale, unit=str(m.get("unit", "")),
             seed=None if seed is None else float(seed), seed_text=str(m.get("seed_text", "")),
             agree={k2: float(v) for k2, v in agree.items()}, requirement=req,
-            signal=m.get("signal"), note=str(m.get("note", ""))))
+            signal=m.get("signal"), note=str(m.get("note", "")), read=str(read),
+            agree_why=str(agree_why)))
     keys = [m.key for m in metrics]
     for key in sorted({k for k in keys if keys.count(k) > 1}):
         problems.append(f"metrics: key {key!r} is defined twice")
 
     plots: list[dict[str, Any]] = []
+    from orchestrator.scenario_plots import check_plot
+
     for k, p in enumerate(raw.get("plots", [])):
         where = f"plots[{k}]"
-        if not isinstance(p, dict) or not isinstance(p.get("file"), str) or \
-                not isinstance(p.get("panels"), list) or not p["panels"]:
-            problems.append(f"{where}: needs 'file' (a .png name) and 'panels' (a list)")
+        found = check_plot(p, where, keys)
+        problems.extend(found)
+        if found:
             continue
         for j, panel in enumerate(p["panels"]):
-            ys = panel.get("y") if isinstance(panel, dict) else None
-            if not isinstance(ys, list) or not ys:
-                problems.append(f"{where}.panels[{j}]: needs 'y' (a list of expressions)")
-                continue
-            for y in ys:
+            for y in panel["y"]:
                 problems.extend(_check_expr(str(y), names, f"{where}.panels[{j}]"))
+        for f in p.get("faults", []):
+            problems.extend(_check_expr(str(f), names, f"{where}.faults"))
         plots.append(p)
+    files = [str(p["file"]) for p in plots]
+    for f in sorted({f for f in files if files.count(f) > 1}):
+        problems.append(f"plots: file {f!r} is written twice")
 
     if problems:
         raise ScenarioError(label, problems)
@@ -417,6 +499,39 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
         description=str(header.get("description", "")), note=str(header.get("note", "")),
         fast=bool(header.get("fast", False)), path=path, system_raw=system_raw, runs=runs,
         derived=derived, metrics=metrics, plots=plots, overrides=list(overrides))
+
+
+def _check_agree(agree: Mapping[str, Any], why: Any, seed: Any, where: str) -> list[str]:
+    """The agreement rule of the module docstring: a tolerance from the seed, with its reason."""
+    problems = []
+    if not isinstance(why, str) or not why.strip():
+        problems.append(f"{where}: 'agree' needs 'why': which uncertainty of the seed the "
+                        "tolerance is (repeated readings, printed resolution, figure reading, "
+                        "stated accuracy) and how it was computed")
+    for k, v in agree.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            problems.append(f"{where}: agree.{k} must be a finite number, got {v!r}")
+    tol_keys = set(agree) & {"abs", "rel"}
+    bound_keys = set(agree) & {"above", "below"}
+    if tol_keys and bound_keys:
+        problems.append(f"{where}: 'agree' is either a tolerance (abs/rel, around the seed) or "
+                        "a bound (above/below), not both")
+    elif tol_keys and seed is None:
+        problems.append(f"{where}: agree.{'/'.join(sorted(tol_keys))} is a tolerance around "
+                        "'seed', which is missing (a seed that states only a bound: "
+                        "agree.above/below)")
+    elif len(bound_keys) > 1:
+        problems.append(f"{where}: 'agree' takes one of 'above' and 'below'")
+    elif bound_keys and seed is not None:
+        problems.append(f"{where}: agree.{next(iter(bound_keys))} is the seed's bound; leave "
+                        "'seed' out (it would print a number the seed does not give)")
+    elif not tol_keys and not bound_keys:
+        problems.append(f"{where}: 'agree' needs 'abs'/'rel' or 'above'/'below'")
+    for k in tol_keys:
+        v = agree[k]
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0:
+            problems.append(f"{where}: agree.{k} must be >= 0")
+    return problems
 
 
 def _check_expr(text: str, names: set[str], where: str) -> list[str]:
@@ -436,16 +551,25 @@ def _check_expr(text: str, names: set[str], where: str) -> list[str]:
 
 
 def compute_metric(spec: MetricSpec, ns: Mapping[str, np.ndarray],
-                   signals: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
-    """One metric (and, for a chirp, its companions) from the series of a run."""
+                   signals: Mapping[str, Mapping[str, Any]]) -> tuple[dict[str, float],
+                                                                  dict[str, Any]]:
+    """One metric (and, for a chirp, its companions ``<key>_...``) from the series of a run,
+    and what the verdict needs beside the number: the samples the window and mask kept
+    (``samples``, ``mask_kept``) and, for a chirp bandwidth that is not a measured point, its
+    ``status`` and bound (``lower_bound`` / ``upper_bound``)."""
     from orchestrator import metrics as mt
 
     t = ns["time"]
     y = evaluate(spec.expr, ns)
     sel = mt.window(t, spec.after, spec.until)
+    info: dict[str, Any] = {}
     if spec.mask is not None:
+        in_window = int(np.count_nonzero(sel))
         sel &= evaluate(spec.mask, ns) > 0.5
+        info["mask_kept"] = (float(np.count_nonzero(sel)) / in_window if in_window
+                             else float("nan"))
     sel &= np.isfinite(y)
+    info["samples"] = int(np.count_nonzero(sel))
     if spec.kind == "chirp_bandwidth":
         sig = signals[str(spec.signal)]
         bias, amp = float(sig.get("bias", 0.0)), float(sig["amplitude"])
@@ -459,13 +583,27 @@ def compute_metric(spec: MetricSpec, ns: Mapping[str, np.ndarray],
                                  float(sig["f0"]), float(sig["f1"]), float(sig["duration"]),
                                  float(sig.get("start_time", 0.0)),
                                  str(sig.get("method", "linear")))
-        out = {spec.key: res["bandwidth_rad_s"] * spec.scale}
-        for k, v in res.items():
-            if k != "bandwidth_rad_s":
-                out[f"chirp_{k}"] = v
-        return out
+        value = res["thesis_rule_rad_s"] if spec.read == "thesis" else res["bandwidth_rad_s"]
+        out = {spec.key: value * spec.scale}
+        out.update({f"{spec.key}_{k}": v for k, v in res.items() if k != "bandwidth_rad_s"})
+        status = res["status"]
+        if spec.read == "-3dB" and status == 0.0:
+            info.update(status=("not reached within the chirp: no cycle below -3 dB up to "
+                                f"{res['bound_rad_s']:.4g} rad/s"),
+                        lower_bound=res["bound_rad_s"] * spec.scale)
+        elif spec.read == "-3dB" and status == -1.0:
+            info.update(status=("below the chirp start: already the first cycle "
+                                f"({res['bound_rad_s']:.4g} rad/s) is below -3 dB"),
+                        upper_bound=res["bound_rad_s"] * spec.scale)
+        elif spec.read == "thesis" and status == 0.0:
+            info["status"] = ("no cycle below -3 dB: the thesis' reading, the frequency of the "
+                              f"smallest maximum ({res['min_peak_rad']:.4g} of {amp:g})")
+        elif math.isnan(status):
+            info["status"] = f"fewer than two complete chirp cycles ({res['cycles']:g})"
+        return out, info
     if not np.any(sel):
-        return {spec.key: float("nan")}
+        info["status"] = "no sample in the window" + (" and mask" if spec.mask else "")
+        return {spec.key: float("nan")}, info
     v = y[sel]
     if spec.kind == "mean_abs":
         val = float(np.mean(np.abs(v)))
@@ -478,26 +616,92 @@ def compute_metric(spec: MetricSpec, ns: Mapping[str, np.ndarray],
     else:   # final
         val = float(v[-1])
     val *= spec.scale
-    return {spec.key: abs(val) if spec.absolute else val}
+    return {spec.key: abs(val) if spec.absolute else val}, info
 
 
-def compare(spec: MetricSpec, ours: float) -> dict[str, Any]:
-    """Our value beside the seed's and the requirement: pass/fail and agreement."""
+def _interval_verdict(lo: float, hi: float, accept_lo: float, accept_hi: float,
+                      closed: bool = True) -> bool | None:
+    """Whether a value known only to lie in [lo, hi] lies in the accepted range (closed or
+    open at its finite ends): True when the whole interval does, False when none of it does,
+    None (undetermined) otherwise."""
+    def inside(x: float) -> bool:
+        if closed:
+            return accept_lo <= x <= accept_hi
+        return ((accept_lo == -math.inf or x > accept_lo)
+                and (accept_hi == math.inf or x < accept_hi))
+
+    if inside(lo) and inside(hi):
+        return True
+    if hi < accept_lo or lo > accept_hi:
+        return False
+    if not closed and (hi <= accept_lo or lo >= accept_hi):
+        return False
+    return None
+
+
+def compare(spec: MetricSpec, ours: float | None, info: Mapping[str, Any] | None = None
+            ) -> dict[str, Any]:
+    """Our value beside the seed's and the requirement, with the two verdicts of the module
+    docstring: ``requirement_verdict`` (PASS / FAIL / UNDETERMINED / None) and
+    ``seed_verdict`` (AGREES / DISAGREES / UNDETERMINED / "no seed value" / "not compared");
+    ``pass`` and ``agrees`` are the same as booleans (None: no verdict or undetermined).
+
+    ``info`` (from :func:`compute_metric`) may bound a value that is not a number: a chirp
+    whose -3 dB point lies beyond its end has ``lower_bound``; the verdicts then follow from
+    the bound where it decides them."""
+    info = dict(info or {})
     row: dict[str, Any] = {"key": spec.key, "ours": ours, "unit": spec.unit, "seed": spec.seed,
                            "seed_text": spec.seed_text, "note": spec.note,
-                           "requirement": spec.requirement}
+                           "requirement": spec.requirement, "status": info.get("status"),
+                           "samples": info.get("samples"), "mask": spec.mask,
+                           "mask_kept": info.get("mask_kept")}
     finite = ours is not None and math.isfinite(ours)
+    inf = math.inf
+    lo, hi = (ours, ours) if finite else (float(info.get("lower_bound", -inf)),
+                                          float(info.get("upper_bound", inf)))
+    bounded = not finite and (math.isfinite(lo) or math.isfinite(hi))
+    row["bounds"] = [None if not math.isfinite(lo) else lo,
+                     None if not math.isfinite(hi) else hi] if bounded else None
+    # the requirement
+    verdict: bool | None
     if spec.requirement is not None:
-        rel = _RELATIONS[spec.requirement["relation"]]
-        row["pass"] = bool(finite and rel(ours, float(spec.requirement["value"])))
+        rel, value = spec.requirement["relation"], float(spec.requirement["value"])
+        magnitude = bool(spec.requirement.get("magnitude", False))
+        if finite:
+            v = abs(float(ours)) if magnitude else float(ours)   # type: ignore[arg-type]
+            verdict = bool(_RELATIONS[rel](v, value))
+        elif bounded and not magnitude:
+            accept = (value, inf) if rel in (">=", ">") else (-inf, value)
+            verdict = _interval_verdict(lo, hi, *accept, closed=rel in (">=", "<="))
+        else:
+            verdict = False   # no value: a requirement is not met by a metric that failed
+        row["pass"] = verdict
+        row["requirement_verdict"] = ("UNDETERMINED" if verdict is None
+                                      else "PASS" if verdict else "FAIL")
     else:
         row["pass"] = None
-    if spec.seed is not None and spec.agree:
-        tol = max(spec.agree.get("abs", 0.0), spec.agree.get("rel", 0.0) * abs(spec.seed))
-        row["agrees"] = bool(finite and abs(ours - spec.seed) <= tol)
+        row["requirement_verdict"] = None
+    # agreement with the seed
+    agree = spec.agree
+    row["agree_why"] = spec.agree_why or None
+    if "above" in agree or "below" in agree:
+        bound = agree.get("above", agree.get("below"))
+        accept = (bound, inf) if "above" in agree else (-inf, bound)
+        row["seed_bound"] = {"relation": ">" if "above" in agree else "<", "value": bound}
+        verdict = (_interval_verdict(lo, hi, *accept, closed=False) if finite or bounded
+                   else None)
+    elif spec.seed is not None and agree:
+        tol = max(agree.get("abs", 0.0), agree.get("rel", 0.0) * abs(spec.seed))
         row["agree_tolerance"] = tol
+        verdict = (_interval_verdict(lo, hi, spec.seed - tol, spec.seed + tol)
+                   if finite or bounded else None)   # no value: nothing to compare
     else:
         row["agrees"] = None
+        row["seed_verdict"] = "no seed value" if spec.seed is None else "not compared"
+        return row
+    row["agrees"] = verdict
+    row["seed_verdict"] = ("UNDETERMINED" if verdict is None
+                           else "AGREES" if verdict else "DISAGREES")
     return row
 
 
@@ -550,9 +754,9 @@ def run_scenario(scenario: Scenario | str, out: Path | None = None,
     values: dict[str, float] = {}
     rows = []
     for spec in sc.metrics:
-        got = compute_metric(spec, ns, signals)
+        got, info = compute_metric(spec, ns, signals)
         values.update(got)
-        rows.append(compare(spec, got[spec.key]))
+        rows.append(compare(spec, got[spec.key], info))
     values["wall_time_s"] = time.perf_counter() - t_start
     values["simulated_time_s"] = sim_time
     values["real_time_factor"] = sim_time / wall_sim if wall_sim > 0 else float("inf")
@@ -562,7 +766,7 @@ def run_scenario(scenario: Scenario | str, out: Path | None = None,
     if plots:
         from orchestrator.scenario_plots import plot_scenario
 
-        figures = [p.name for p in plot_scenario(sc, ns, out)]
+        figures = [p.name for p in plot_scenario(sc, ns, out, values, signals)]
     clean = {k: (float(v) if v is not None and math.isfinite(float(v)) else None)
              for k, v in values.items()}
     doc = {
