@@ -72,39 +72,17 @@ def test_expressions_follow_arithmetic() -> None:
         evaluate("c + 1", ns)
 
 
-@pytest.mark.parametrize("wc", [2.0, 5.0])
-def test_chirp_bandwidth_of_a_first_order_lag(wc: float) -> None:
-    """A first-order lag 1/(1 + s/wc) driven by the chirp: its -3 dB frequency is wc (the
-    steady-state amplitude |G| = 1/sqrt(1 + (w/wc)^2) reaches 0.708 at w = wc; the slow
-    sweep keeps the response quasi-steady). Simulated with scipy, independent of the master."""
-    from scipy import signal
-
-    f0, f1, dur, amp, bias = 0.01, 2.0, 200.0, 1.0, 1.0
-    t = np.arange(0.0, dur, 1e-3)
-    phase = 2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t**2)
-    ref = bias + amp * np.sin(phase)
-    _, y, _ = signal.lsim(([1.0], [1.0 / wc, 1.0]), ref - bias, t)
-    res = chirp_bandwidth(t, y + bias, ref, bias, amp, f0, f1, dur)
-    assert res["below_3db"] == 1.0
-    # one reference cycle of frequency resolution around wc
-    df = 2 * np.pi * (f1 - f0) / dur * (2 * np.pi / wc)
-    assert abs(res["bandwidth_rad_s"] - wc) <= 2 * df + 0.02 * wc
-
-
-def test_chirp_bandwidth_without_attenuation_is_the_chirp_end_as_a_lower_bound() -> None:
+def test_chirp_bandwidth_of_a_followed_chirp_is_not_reached_not_the_end_frequency() -> None:
     """A loop that follows the whole chirp (response = reference, gain 1 everywhere) has no
-    -3 dB point inside the sweep: the bandwidth is at least the end frequency 2 pi f1 (section
-    4.2: "more than 2 pi rad/s"), not the frequency of whichever cycle happens to peak lowest."""
+    -3 dB point inside the sweep: NaN and status 0 ("not reached within the chirp"), with the
+    frequency of the last complete cycle as the lower bound - not the end frequency passed off
+    as a bandwidth. (Analytic systems with a known -3 dB point: tests/test_verdicts.py.)"""
     f0, f1, dur, amp, bias = 0.01, 1.0, 100.0, 0.8, 1.0
     t = np.arange(0.0, dur, 1e-3)
     ref = bias + amp * np.sin(2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t**2))
     res = chirp_bandwidth(t, ref, ref, bias, amp, f0, f1, dur)
-    assert res["at_least"] == 1.0 and res["below_3db"] == 0.0
-    assert res["bandwidth_rad_s"] == pytest.approx(2 * np.pi * f1)
-    # a dip to 0.9 of the amplitude (above -3 dB) keeps the thesis' smallest-maximum rule
-    env = np.where((t > 40) & (t < 50), 0.9, 1.0)
-    res = chirp_bandwidth(t, bias + env * (ref - bias), ref, bias, amp, f0, f1, dur)
-    assert res["at_least"] == 0.0 and 40.0 < res["bandwidth_time_s"] < 50.0
+    assert math.isnan(res["bandwidth_rad_s"]) and res["status"] == 0.0
+    assert 0.97 * 2 * np.pi * f1 < res["bound_rad_s"] < 2 * np.pi * f1
 
 
 @pytest.mark.parametrize("fmi", ["2", "3"])
@@ -177,11 +155,17 @@ def test_lqri_robustness_m0_matches_table_4_1(runs: dict[str, dict]) -> None:
 
 
 def test_gslqr_chirp_m0_meets_the_bandwidth_requirement(runs: dict[str, dict]) -> None:
-    """Section 4.3 with the amplitude the motor speed limit allows (0.4 rad): no fault and a
-    -3 dB bandwidth above Table 2.1's 2 pi rad/s, below the chirp's end (12.57 rad/s)."""
-    m = runs["thesis.gslqr_chirp_m0"]["metrics"]
+    """Section 4.3's chirp extended at its own sweep rate past -3 dB, with the amplitude the
+    motor speed limit allows (0.05 rad): no fault, and the -3 dB point measured (status 1)
+    above Table 2.1's 2 pi rad/s and above the thesis' chirp end 12.57 rad/s (the thesis saw no
+    -3 dB point up to there), below this chirp's end (80.1 rad/s)."""
+    doc = runs["thesis.gslqr_chirp_m0"]
+    m = doc["metrics"]
     assert m["faults"] == 0
-    assert 2 * np.pi < m["bandwidth_rad_s"] < 12.57
+    assert m["bandwidth_rad_s_status"] == 1.0
+    assert 12.57 < m["bandwidth_rad_s"] < 80.1
+    row = next(r for r in doc["comparison"]["rows"] if r["key"] == "bandwidth_rad_s")
+    assert row["requirement_verdict"] == "PASS" and row["seed_verdict"] == "AGREES"
 
 
 def test_human_payload_advantage_is_the_desired_one_on_average(runs: dict[str, dict]) -> None:
