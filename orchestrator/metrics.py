@@ -49,14 +49,16 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
                     amplitude: float, f0: float, f1: float, duration: float,
                     start_time: float = 0.0, method: str = "linear",
                     level: float = 10.0 ** (-3.0 / 20.0)) -> dict[str, float]:
-    """-3 dB bandwidth from a chirp tracking run, read as thesis sections 4.2/4.3 read it off
-    Figs. 4.8, 4.12 and 4.13: measured where it is seen, never bounded by the chirp.
+    """-3 dB bandwidth from a chirp tracking run: measured where it is seen, never bounded by
+    the chirp.
 
     The reference is ``bias + amplitude sin(phi(t))``; every complete cycle of the reference
-    (between its upward crossings of ``bias``) gives one "maximum position", ``max(y) - bias``
-    over the cycle, taken at its peak time. The -3 dB point is the instantaneous chirp frequency
-    (rad/s) of the first cycle whose maximum falls below ``level * amplitude`` (-3 dB: 0.708
-    of 1 rad). ``status``:
+    (between its upward crossings of ``bias``) gives the response's amplitude over the cycle,
+    ``(max(y) - min(y)) / 2`` - the gain times ``amplitude`` for a quasi-steady sweep, whatever
+    the response's offset (a steady tracking error shifts the maximum, not the amplitude). The
+    -3 dB point is the instantaneous chirp frequency (rad/s) of the first cycle whose amplitude
+    falls below ``level * amplitude`` (section 4.3: "the frequency at -3 dB of gain").
+    ``status``:
 
     - ``1`` (measured): a cycle after the first falls below -3 dB; ``bandwidth_rad_s`` is its
       frequency;
@@ -67,12 +69,13 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
       LQRI at M = 5 kg, "lower than 0.063 rad/s"); ``bandwidth_rad_s`` is NaN and
       ``bound_rad_s`` the frequency of that first cycle, an upper bound.
 
-    Beside it, the thesis' own fallback reading of section 4.3 ("the maximum position does not
-    go below 0.708 rad, therefore the bandwidth will be considered as the frequency at 33
-    seconds"): ``min_peak_frequency_rad_s``, the frequency of the cycle with the smallest
-    maximum (``min_peak_rad``, at ``min_peak_time_s``), and ``thesis_rule_rad_s``: the -3 dB
-    point when there is one, the smallest-maximum frequency otherwise. NaN everywhere when the
-    record holds fewer than two complete cycles (``cycles``).
+    Beside it, the thesis' own reading of Figs. 4.8, 4.12 and 4.13, on the "maximum position"
+    ``max(y) - bias`` of each cycle: ``thesis_rule_rad_s`` is the frequency of the first cycle
+    whose maximum falls below ``level * amplitude`` (0.708 of 1 rad), or when none does, of the
+    cycle with the smallest maximum (section 4.3: "the maximum position does not go below 0.708
+    rad, therefore the bandwidth will be considered as the frequency at 33 seconds");
+    ``min_peak_rad`` / ``min_peak_time_s`` / ``min_peak_frequency_rad_s`` are that smallest
+    maximum; ``thesis_below_3db`` says which of the two rules applied. NaN everywhere when the record holds fewer than two complete cycles (``cycles``).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -82,32 +85,38 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
     nan = float("nan")
     if len(up) < 3:
         return {"bandwidth_rad_s": nan, "status": nan, "bound_rad_s": nan,
-                "min_peak_rad": nan, "min_peak_frequency_rad_s": nan, "min_peak_time_s": nan,
+                "min_amplitude_rad": nan, "thesis_below_3db": nan, "min_peak_rad": nan, "min_peak_frequency_rad_s": nan, "min_peak_time_s": nan,
                 "thesis_rule_rad_s": nan, "bandwidth_time_s": nan,
                 "cycles": float(max(0, len(up) - 1))}
-    peaks, times = [], []
+    peaks, amps, times = [], [], []
     for a, b in itertools.pairwise(up):
         k = a + int(np.argmax(y[a:b]))
         peaks.append(y[k] - bias)
+        amps.append(0.5 * float(np.max(y[a:b]) - np.min(y[a:b])))
         times.append(t[k])
-    peaks_a, times_a = np.array(peaks), np.array(times)
+    peaks_a, amps_a, times_a = np.array(peaks), np.array(amps), np.array(times)
 
     def w(tk: float) -> float:
         return float(2.0 * np.pi * chirp_frequency(np.array([tk]), f0, f1, duration,
                                                    start_time, method)[0])
 
-    below = np.nonzero(peaks_a < level * amplitude)[0]
+    threshold = level * amplitude
     k_min = int(np.argmin(peaks_a))
+    peak_below = np.nonzero(peaks_a < threshold)[0]
     out = {"min_peak_rad": float(peaks_a[k_min]), "min_peak_time_s": float(times_a[k_min]),
-           "min_peak_frequency_rad_s": w(times_a[k_min]), "cycles": float(len(peaks_a))}
+           "min_peak_frequency_rad_s": w(times_a[k_min]), "cycles": float(len(peaks_a)),
+           "thesis_rule_rad_s": w(times_a[peak_below[0] if len(peak_below) else k_min]),
+           "thesis_below_3db": float(len(peak_below) > 0),
+           "min_amplitude_rad": float(amps_a.min())}
+    below = np.nonzero(amps_a < threshold)[0]
     if not len(below):
         out.update(bandwidth_rad_s=nan, status=0.0, bound_rad_s=w(times_a[-1]),
-                   bandwidth_time_s=nan, thesis_rule_rad_s=out["min_peak_frequency_rad_s"])
+                   bandwidth_time_s=nan)
     elif below[0] == 0:
         out.update(bandwidth_rad_s=nan, status=-1.0, bound_rad_s=w(times_a[0]),
-                   bandwidth_time_s=float(times_a[0]), thesis_rule_rad_s=w(times_a[0]))
+                   bandwidth_time_s=float(times_a[0]))
     else:
         k = int(below[0])
         out.update(bandwidth_rad_s=w(times_a[k]), status=1.0, bound_rad_s=nan,
-                   bandwidth_time_s=float(times_a[k]), thesis_rule_rad_s=w(times_a[k]))
+                   bandwidth_time_s=float(times_a[k]))
     return out

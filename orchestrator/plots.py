@@ -14,13 +14,15 @@ import numpy as np
 
 def section_3_2_3(path: Path, panels: Sequence[tuple[str, Mapping[str, np.ndarray]]]) -> Path:
     """The four verification experiments (thesis Fig. 3.8): link angle over time, Model
-    Exchange (CVode) and Co-Simulation (embedded Dormand-Prince) overlaid."""
+    Exchange (CVode) and Co-Simulation (embedded Dormand-Prince) overlaid, each solver in the
+    same colour in every panel."""
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), constrained_layout=True)
     for ax, (title, runs) in zip(axes.flat, panels, strict=False):
         if "me" in runs:
-            ax.plot(runs["me"]["time"], runs["me"]["theta_p"], label="Model Exchange (CVode)")
+            ax.plot(runs["me"]["time"], runs["me"]["theta_p"], color="tab:blue",
+                    label="Model Exchange (CVode)")
         if "cs" in runs:
-            ax.plot(runs["cs"]["time"], runs["cs"]["theta_p"], "--",
+            ax.plot(runs["cs"]["time"], runs["cs"]["theta_p"], "--", color="tab:orange",
                     label="Co-Simulation (DOPRI5)")
         ax.set_title(title)
         ax.set_xlabel("time [s]")

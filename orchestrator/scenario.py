@@ -38,10 +38,16 @@ A scenario file is a system description (the keys of :mod:`orchestrator.system`:
     #                                           # of either sign); the signed value is shown
 
     [[plots]]                               # one PNG per entry, panels stacked like the figure
-    file = "fig_4_10.png"                   # (panel keys: orchestrator/scenario_plots.py)
+    file = "fig_4_10.png"
     title = "..."
+    # faults = ["ctl.faults"]               # latch marking (default: every recorded *.faults)
     panels = [{ y = ["ctl.theta_ref", "plant.theta_p"], labels = ["reference", "position"],
                 ylabel = "angle [rad]" }]
+    # panel keys (orchestrator/scenario_plots.py, checked with clear errors): y, labels, ylabel,
+    # hlines (numbers or { y, label }), metrics (keys whose seed/requirement are drawn; default:
+    # the metrics computed on one of the panel's y), mask (draw a series only where its
+    # metric's mask holds, default true), split (a curve > 10x the others' range on its own
+    # axis, default true), ylim, xlim
 
 Verdicts (the rule every ``[[metrics]]`` entry follows)
 --------------------------------------------------------
@@ -83,11 +89,12 @@ numbers, with ``+ - * / **``, comparisons and ``abs sin cos sqrt minimum maximum
 A ``chirp_bandwidth`` metric names the input its chirp drives (``signal =
 "ctl.theta_ref_ext"``; bias, amplitude, frequencies and duration are read from that signal) and
 the response (``expr``); the bandwidth is read as thesis section 4.3 does
-(:func:`orchestrator.metrics.chirp_bandwidth`): ``read = "-3dB"`` (default) is the -3 dB point,
-NaN with ``<key>_status`` = 0 and the lower bound ``<key>_bound_rad_s`` when the chirp ends
+(:func:`orchestrator.metrics.chirp_bandwidth`): ``read = "-3dB"`` (default) is the -3 dB point
+of the gain (half the response's peak-to-peak per cycle against 0.708 of the amplitude), NaN with ``<key>_status`` = 0 and the lower bound ``<key>_bound_rad_s`` when the chirp ends
 before it ("not reached within the chirp"), -1 and an upper bound when already the first
 cycle is below; ``read = "thesis"`` is the thesis' own reading (the -3 dB point, else the
-frequency of the smallest maximum), to compare with the thesis' numbers. The companions
+frequency of the smallest maximum, on the maximum position as the thesis reads its figures), to
+compare with the thesis' numbers. The companions
 (``<key>_status``, ``<key>_min_peak_rad``, ...) are written to metrics.json as well.
 
 :func:`run_scenario` runs every run through the native master, writes ``<run>.parquet`` /
@@ -595,7 +602,7 @@ def compute_metric(spec: MetricSpec, ns: Mapping[str, np.ndarray],
             info.update(status=("below the chirp start: already the first cycle "
                                 f"({res['bound_rad_s']:.4g} rad/s) is below -3 dB"),
                         upper_bound=res["bound_rad_s"] * spec.scale)
-        elif spec.read == "thesis" and status == 0.0:
+        elif spec.read == "thesis" and res["thesis_below_3db"] == 0.0:
             info["status"] = ("no cycle below -3 dB: the thesis' reading, the frequency of the "
                               f"smallest maximum ({res['min_peak_rad']:.4g} of {amp:g})")
         elif math.isnan(status):

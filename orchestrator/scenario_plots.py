@@ -59,7 +59,8 @@ if TYPE_CHECKING:
 PLOT_KEYS = {"file", "title", "panels", "faults"}
 PANEL_KEYS = {"y", "labels", "ylabel", "hlines", "metrics", "mask", "split", "ylim", "xlim"}
 SPLIT_RATIO = 10.0
-_PALETTE = [matplotlib.colormaps["tab10"](k) for k in range(10)] + \
+# signals: tab10 without its red (red is kept for requirements and faults), then tab20b
+_PALETTE = [matplotlib.colormaps["tab10"](k) for k in range(10) if k != 3] + \
     [matplotlib.colormaps["tab20b"](k) for k in range(0, 20, 2)]
 _SIZE_KINDS = ("mean_abs", "rms", "max_abs")
 
@@ -209,14 +210,23 @@ def _chirp_time(sig: Mapping[str, Any], w: float) -> float | None:
 
 
 def _draw_metric(ax: Any, spec: MetricSpec, t: np.ndarray, colour: Any,
-                 ours: float | None, chirp: Mapping[str, Any] | None) -> None:
+                 ours: float | None, chirp: Mapping[str, Any] | None,
+                 values: Mapping[str, float | None] | None = None) -> None:
     """The seed's value (or bound) with its tolerance, the requirement and ours."""
     if spec.kind == "chirp_bandwidth":
         if chirp is None:
             return
         marks = []
+        values = values or {}
+        bound = values.get(f"{spec.key}_bound_rad_s")
+        status = values.get(f"{spec.key}_status")
         if ours is not None and math.isfinite(ours):
             marks.append((ours, colour, "-", f"ours {spec.key} = {ours:.3g} rad/s"))
+        elif bound is not None and math.isfinite(bound) and spec.read == "-3dB":
+            rel = ">" if status == 0.0 else "<"
+            what = "not reached" if status == 0.0 else "below the chirp start"
+            label = f"ours {spec.key}: {what}, {rel} {bound:.3g} rad/s"
+            marks.append((bound, colour, "--", label))
         if spec.seed is not None:
             marks.append((spec.seed, "k", ":", f"seed {spec.key} = {spec.seed:g} rad/s"))
         for side in ("above", "below"):
@@ -227,7 +237,7 @@ def _draw_metric(ax: Any, spec: MetricSpec, t: np.ndarray, colour: Any,
         if spec.requirement is not None:
             r = spec.requirement
             marks.append((float(r["value"]), "tab:red", "-.",
-                          f"requirement {r['relation']} {r['value']:g} rad/s"))
+                          f"requirement {spec.key} {r['relation']} {r['value']:g} rad/s"))
         for w, c, ls, label in marks:
             tw = _chirp_time(chirp, w)
             if tw is not None and t[0] <= tw <= t[-1]:
@@ -237,6 +247,8 @@ def _draw_metric(ax: Any, spec: MetricSpec, t: np.ndarray, colour: Any,
     a, b = _metric_window(spec, t)
     if not a < b:
         return
+    if spec.kind == "final":      # a value at the window's end: drawn over its last tenth
+        a = b - 0.1 * (b - a)
     signs = (1.0, -1.0) if spec.kind in _SIZE_KINDS else (1.0,)
     what = {"mean_abs": "mean |.|", "rms": "rms", "max_abs": "max |.|", "mean": "mean",
             "final": "final"}[spec.kind]
@@ -247,18 +259,20 @@ def _draw_metric(ax: Any, spec: MetricSpec, t: np.ndarray, colour: Any,
         if spec.seed is not None:
             s = sgn * spec.seed / scale
             ax.hlines(s, a, b, colors="k", linestyles=":", linewidth=1.2,
-                      label=f"seed {what} {pm}{spec.seed:g} {spec.unit}".rstrip() if first
-                      else None)
+                      label=f"seed {spec.key}: {what} {pm}{spec.seed:g} {spec.unit}".rstrip()
+                      if first else None)
             tol = max(spec.agree.get("abs", 0.0), spec.agree.get("rel", 0.0) * abs(spec.seed))
             if "abs" in spec.agree or "rel" in spec.agree:
                 ax.fill_between([a, b], s - tol / scale, s + tol / scale, color="0.5",
                                 alpha=0.2, linewidth=0,
-                                label=f"seed tolerance +-{tol:g}" if first else None)
+                                label=f"seed {spec.key}: tolerance +-{tol:g}" if first
+                                else None)
         for side in ("above", "below"):
             if side in spec.agree:
                 ax.hlines(sgn * spec.agree[side] / scale, a, b, colors="k", linestyles=":",
-                          linewidth=1.2, label=(f"seed: {what} {'>' if side == 'above' else '<'}"
-                                                f" {spec.agree[side]:g}") if first else None)
+                          linewidth=1.2, label=(f"seed {spec.key}: {what} "
+                                                f"{'>' if side == 'above' else '<'} "
+                                                f"{spec.agree[side]:g}") if first else None)
         if spec.requirement is not None:
             r = spec.requirement
             mag = bool(r.get("magnitude"))
@@ -266,13 +280,13 @@ def _draw_metric(ax: Any, spec: MetricSpec, t: np.ndarray, colour: Any,
             for m, rs in enumerate(rsigns):
                 ax.hlines(rs * float(r["value"]) / scale, a, b, colors="tab:red",
                           linestyles="-.", linewidth=1.1,
-                          label=(f"requirement {'|.| ' if mag else ''}{r['relation']} "
-                                 f"{r['value']:g} {spec.unit}".rstrip())
+                          label=(f"requirement {spec.key}: {'|.| ' if mag else ''}"
+                                 f"{r['relation']} {r['value']:g} {spec.unit}".rstrip())
                           if first and m == 0 else None)
         if ours is not None and math.isfinite(ours):
             ax.hlines(sgn * ours / scale, a, b, colors=[colour], linestyles="-", linewidth=0.8,
-                      alpha=0.8, label=f"ours {what} {pm}{ours:.3g} {spec.unit}".rstrip()
-                      if first else None)
+                      alpha=0.8, label=f"ours {spec.key}: {what} {pm}{ours:.3g} {spec.unit}"
+                      .rstrip() if first else None)
 
 
 def plot_scenario(sc: Scenario, ns: Mapping[str, np.ndarray], out: Path,
@@ -312,7 +326,7 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
             latch = fault_latch(t, evaluate(f, ns))
             if latch is not None:
                 latches.append((f, *latch))
-        fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.6 * len(panels) + 0.8),
+        fig, axes = plt.subplots(len(panels), 1, figsize=(13, 2.6 * len(panels) + 0.8),
                                  sharex=True, constrained_layout=True, squeeze=False)
         for ax, panel in zip(axes[:, 0], panels, strict=True):
             labels = [str(x) for x in panel.get("labels", panel["y"])]
@@ -352,7 +366,7 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
                 colour = colours.get(m.expr, "k")
                 ax_m = right if (k_split is not None and m.expr == exprs[k_split]) else ax
                 chirp = signals.get(str(m.signal)) if m.signal else None
-                _draw_metric(ax_m, m, t, colour, values.get(m.key), chirp)
+                _draw_metric(ax_m, m, t, colour, values.get(m.key), chirp, values)
             for n, (f, tl, code) in enumerate(latches):
                 ax.axvspan(tl, float(t[-1]), color="tab:red", alpha=0.10, linewidth=0,
                            label=f"fault latched: {f} = {code} (0x{code:X}) at {tl:.3g} s")
@@ -365,7 +379,9 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
             if right is not None:
                 h2, l2 = right.get_legend_handles_labels()
                 handles, lbls = handles + h2, lbls + l2
-            ax.legend(handles, lbls, loc="best", fontsize=7)
+            # outside the axes, so that guides and fault marks never hide the data
+            ax.legend(handles, lbls, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7,
+                      borderaxespad=0.0)
         axes[-1, 0].set_xlabel("time [s]")
         fig.suptitle(str(spec.get("title", sc.title)), fontsize=10)
         figures.append((str(spec["file"]), fig))

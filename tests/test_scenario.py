@@ -155,16 +155,18 @@ def test_lqri_robustness_m0_matches_table_4_1(runs: dict[str, dict]) -> None:
 
 
 def test_gslqr_chirp_m0_meets_the_bandwidth_requirement(runs: dict[str, dict]) -> None:
-    """Section 4.3's chirp extended at its own sweep rate past -3 dB, with the amplitude the
-    motor speed limit allows (0.05 rad): no fault, and the -3 dB point measured (status 1)
-    above Table 2.1's 2 pi rad/s and above the thesis' chirp end 12.57 rad/s (the thesis saw no
-    -3 dB point up to there), below this chirp's end (80.1 rad/s)."""
+    """Section 4.3's chirp extended at its own sweep rate to 39.6 rad/s with the amplitude the
+    motor speed limit allows (0.1 rad): no fault, and no cycle below -3 dB of gain, so the
+    bandwidth is "not reached" - NaN with a lower bound just below the chirp's end (one cycle
+    at 39.6 rad/s spans 2 pi x 0.0398 Hz/s x 0.16 s = 0.04 rad/s). The bound alone passes
+    Table 2.1's 2 pi rad/s and agrees with the thesis' bound (no -3 dB up to 12.57 rad/s)."""
     doc = runs["thesis.gslqr_chirp_m0"]
     m = doc["metrics"]
     assert m["faults"] == 0
-    assert m["bandwidth_rad_s_status"] == 1.0
-    assert 12.57 < m["bandwidth_rad_s"] < 80.1
+    assert m["bandwidth_rad_s"] is None and m["bandwidth_rad_s_status"] == 0.0
+    assert 39.0 < m["bandwidth_rad_s_bound_rad_s"] <= 39.59
     row = next(r for r in doc["comparison"]["rows"] if r["key"] == "bandwidth_rad_s")
+    assert row["status"].startswith("not reached within the chirp")
     assert row["requirement_verdict"] == "PASS" and row["seed_verdict"] == "AGREES"
 
 

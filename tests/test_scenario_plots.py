@@ -43,12 +43,12 @@ def test_seed_requirement_faults_and_guides_are_drawn_with_legend_entries(ns) ->
     ax = fig.axes[0]
     labels = _legend(ax)
     assert name == "a.png"
-    assert "seed mean |.| +-0.09 rad" in labels and "seed tolerance +-0.0005" in labels
-    assert "requirement <= 0.05 rad" in labels and "ours mean |.| +-0.0637 rad" in labels
+    assert "seed mae: mean |.| +-0.09 rad" in labels and "seed mae: tolerance +-0.0005" in labels
+    assert "requirement mae: <= 0.05 rad" in labels and "ours mae: mean |.| +-0.0637 rad" in labels
     assert "guide y = 0.7" in labels and "-3 dB" in labels
     assert "fault latched: ctl.faults = 8 (0x8) at 6 s" in labels
     # the seed line lies at +-0.09 over the metric's window [2, 10] s only
-    seed = next(c for c in ax.collections if c.get_label().startswith("seed mean"))
+    seed = next(c for c in ax.collections if c.get_label().startswith("seed m"))
     (x0, y0), (x1, y1) = seed.get_segments()[0]
     assert (x0, x1) == (2.0, 10.0) and y0 == y1 == pytest.approx(0.09)
     # the fault span starts where ctl.faults first becomes non-zero
@@ -116,7 +116,7 @@ def test_a_requirement_on_the_size_of_a_signed_error_is_drawn_at_both_signs(ns) 
                     if matplotlib.colors.to_hex(c.get_colors()[0])
                     == matplotlib.colors.to_hex("tab:red"))
     assert req and levels == pytest.approx([-0.1, 0.1])             # 10 % / scale 100
-    seed = next(c for c in ax.collections if c.get_label().startswith("seed mean"))
+    seed = next(c for c in ax.collections if c.get_label().startswith("seed pct: mean"))
     assert seed.get_segments()[0][0][1] == pytest.approx(0.274)      # in the series' units
     matplotlib.pyplot.close(fig)
 
@@ -133,8 +133,15 @@ def test_chirp_bandwidth_marks_are_vertical_lines_at_the_chirp_instants(ns) -> N
     xs = {ln.get_label().split(" (")[0]: ln.get_xdata()[0] for ln in ax.get_lines()
           if ln.get_label().startswith(("ours", "seed", "requirement"))}
     assert xs["ours bw = 12.6 rad/s"] == pytest.approx(10.0)
-    assert xs["requirement > 6.28319 rad/s"] == pytest.approx(5.0)
+    assert xs["requirement bw > 6.28319 rad/s"] == pytest.approx(5.0)
     assert xs["seed: bw > 6.28319 rad/s"] == pytest.approx(5.0)
+    matplotlib.pyplot.close(fig)
+    # not reached: the lower bound is drawn, dashed, and said so
+    [(_, fig)] = scenario_figures(sc, ns, {"bw": float("nan"), "bw_status": 0.0,
+                                           "bw_bound_rad_s": 3 * math.pi}, {"ctl.ref": chirp})
+    [line] = [ln for ln in fig.axes[0].get_lines() if ln.get_label().startswith("ours")]
+    assert line.get_label().startswith("ours bw: not reached, > 9.42 rad/s")
+    assert line.get_xdata()[0] == pytest.approx(7.5) and line.get_linestyle() == "--"
     matplotlib.pyplot.close(fig)
 
 
