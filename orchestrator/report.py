@@ -66,9 +66,9 @@ def _requirement_verdict(r: dict[str, Any]) -> str | None:
     return None if r.get("pass") is None else ("PASS" if r["pass"] else "FAIL")
 
 
-def _seed_verdict(r: dict[str, Any]) -> str:
+def _seed_verdict(r: dict[str, Any]) -> str | None:
     if "seed_verdict" in r:
-        return str(r["seed_verdict"])
+        return None if r["seed_verdict"] is None else str(r["seed_verdict"])
     if r.get("agrees") is None:
         return "no seed value" if r.get("seed") is None else "not compared"
     return "AGREES" if r["agrees"] else "DISAGREES"
@@ -94,6 +94,8 @@ def _seed(r: dict[str, Any]) -> str:
         return f'<td>{_fmt(r["seed"])}</td>'
     if bound:
         return f'<td>{html.escape(bound["relation"])} {_fmt(bound["value"])}</td>'
+    if _seed_verdict(r) is None:
+        return '<td class="na">-</td>'
     return '<td class="na">no seed value</td>'
 
 
@@ -157,7 +159,8 @@ def write_report(results: Path = BUILD_DIR / "scenarios", out: Path | None = Non
         if seed_v.count("no seed value"):
             seed_sum += f'; {seed_v.count("no seed value")} with no seed value'
         req_cls = "fail" if "FAIL" in req_v else "pass" if n_req else "na"
-        seed_cls = "fail" if "DISAGREES" in seed_v else "pass" if n_cmp else "na"
+        seed_cls = ("fail" if "DISAGREES" in seed_v else "na" if not n_cmp
+                    else "pass" if seed_v.count("AGREES") == n_cmp else "undetermined")
         summary.append(
             f'<tr><td><a href="#{anchor}">{anchor}</a></td><td>{html.escape(c["title"])}</td>'
             f'<td class="{req_cls}">{req_sum}</td><td class="{seed_cls}">{seed_sum}</td></tr>')

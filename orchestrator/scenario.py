@@ -81,7 +81,8 @@ or a requirement (a requirement on the size of a signed error says ``magnitude =
 the signed value is what metrics.json and the report show), ``scale`` must be positive, and a
 mask's share of the window is reported beside the value (``mask_kept``). In metrics.json every
 row of ``"comparison"`` carries ``requirement_verdict`` (PASS / FAIL / UNDETERMINED / null)
-and ``seed_verdict`` (AGREES / DISAGREES / UNDETERMINED / "no seed value" / "not compared").
+and ``seed_verdict`` (AGREES / DISAGREES / UNDETERMINED / "no seed value" / "not compared";
+null for a metric the seed does not speak of, e.g. a fault count).
 
 Expressions (``derived``, ``expr``, ``mask``) are arithmetic over recorded variables
 (``plant.theta_p``; with several runs ``m0.plant.theta_p``), derived series, ``time`` and
@@ -650,7 +651,8 @@ def compare(spec: MetricSpec, ours: float | None, info: Mapping[str, Any] | None
             ) -> dict[str, Any]:
     """Our value beside the seed's and the requirement, with the two verdicts of the module
     docstring: ``requirement_verdict`` (PASS / FAIL / UNDETERMINED / None) and
-    ``seed_verdict`` (AGREES / DISAGREES / UNDETERMINED / "no seed value" / "not compared");
+    ``seed_verdict`` (AGREES / DISAGREES / UNDETERMINED / "no seed value" / "not compared";
+    None for a metric the seed does not speak of: no seed, no bound, no seed_text);
     ``pass`` and ``agrees`` are the same as booleans (None: no verdict or undetermined).
 
     ``info`` (from :func:`compute_metric`) may bound a value that is not a number: a chirp
@@ -704,7 +706,10 @@ def compare(spec: MetricSpec, ours: float | None, info: Mapping[str, Any] | None
                    if finite or bounded else None)   # no value: nothing to compare
     else:
         row["agrees"] = None
-        row["seed_verdict"] = "no seed value" if spec.seed is None else "not compared"
+        if spec.seed is None and not spec.seed_text:
+            row["seed_verdict"] = None        # not a seed quantity (e.g. a fault count)
+        else:
+            row["seed_verdict"] = "no seed value" if spec.seed is None else "not compared"
         return row
     row["agrees"] = verdict
     row["seed_verdict"] = ("UNDETERMINED" if verdict is None

@@ -77,6 +77,8 @@ def test_no_seed_number_is_said_and_never_compared_to_zero() -> None:
     assert row["seed"] is None
     row = compare(_spec(seed=50.0, seed_text="a different setting"), 150.0)
     assert row["seed_verdict"] == "not compared"
+    # a quantity the seed does not speak of (a fault count) has no seed verdict at all
+    assert compare(_spec(kind="max_abs"), 0.0)["seed_verdict"] is None
 
 
 def test_a_stated_bound_or_sign_is_a_verdict_that_can_fail() -> None:
