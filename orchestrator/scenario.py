@@ -91,12 +91,14 @@ A ``chirp_bandwidth`` metric names the input its chirp drives (``signal =
 "ctl.theta_ref_ext"``; bias, amplitude, frequencies and duration are read from that signal) and
 the response (``expr``); the bandwidth is read as thesis section 4.3 does
 (:func:`orchestrator.metrics.chirp_bandwidth`): ``read = "-3dB"`` (default) is the -3 dB point
-of the gain (half the response's peak-to-peak per cycle against 0.708 of the amplitude), NaN with ``<key>_status`` = 0 and the lower bound ``<key>_bound_rad_s`` when the chirp ends
-before it ("not reached within the chirp"), -1 and an upper bound when already the first
-cycle is below; ``read = "thesis"`` is the thesis' own reading (the -3 dB point, else the
-frequency of the smallest maximum, on the maximum position as the thesis reads its figures), to
-compare with the thesis' numbers. The companions
-(``<key>_status``, ``<key>_min_peak_rad``, ...) are written to metrics.json as well.
+of the gain (half the response's peak-to-peak per cycle against 0.708 of the amplitude), NaN
+with ``<key>_status`` = 0 and the lower bound ``<key>_bound_rad_s`` when the chirp ends before
+it ("not reached within the chirp"), -1 and an upper bound when already the first cycle is
+below; ``read = "thesis"`` is the thesis' own reading (the -3 dB point, else the frequency of
+the smallest maximum, on the maximum position as the thesis reads its figures), to compare with
+the thesis' numbers. The companions (``<key>_status``, ``<key>_min_peak_rad``, ...) are written
+to metrics.json as well. With ``mask = "ctl.faults < 0.5"`` the reading stops where a fault
+latches (a disabled loop's collapse is not a -3 dB point).
 
 :func:`run_scenario` runs every run through the native master, writes ``<run>.parquet`` /
 ``.csv`` (configuration in the metadata), ``metrics.json`` (``"metrics"``: numbers;

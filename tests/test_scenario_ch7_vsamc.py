@@ -123,7 +123,7 @@ def test_low_impedance_user_feels_part_of_the_payload(ch7: dict[str, dict]) -> N
 def test_assistive_advantage_from_eq_7_2(ch7: dict[str, dict]) -> None:
     """Eq. 7.2 re-derived from the recorded series: e = k_0 - tau_vsm/tau_pay, tau_pay the
     arm model's elbow gravity torque; its mean equals the metric, the percentage is
-    100 |mean e| / k_0, and the effective advantage k_0 - e lies in (0, 1.2) (the exoskeleton
+    100 mean(e) / k_0 (signed: the thesis' +27.4 % is an exoskeleton assisting less than k_0), and the effective advantage k_0 - e lies in (0, 1.2) (the exoskeleton
     assists, not more than the whole forearm plus a small overshoot); no fault."""
     doc = ch7["thesis.assistive"]
     m = doc["metrics"]
@@ -131,7 +131,7 @@ def test_assistive_advantage_from_eq_7_2(ch7: dict[str, dict]) -> None:
     sel = (s["time"] >= 5.0) & (s["arm.tau_grav_elbow"] > 0.5)
     e = 0.73 - s["plant.tau_vsm"][sel] / s["arm.tau_grav_elbow"][sel]
     assert math.isclose(float(np.mean(e)), m["advantage_error_mean"], rel_tol=1e-9)
-    assert math.isclose(100.0 * abs(float(np.mean(e))) / 0.73, m["advantage_error_percent"],
+    assert math.isclose(100.0 * float(np.mean(e)) / 0.73, m["advantage_error_percent"],
                         rel_tol=1e-5)
     assert 0.0 < 0.73 - m["advantage_error_mean"] < 1.2
     assert m["faults"] == 0
