@@ -791,10 +791,22 @@ def run_scenario(scenario: Scenario | str, out: Path | None = None,
         "config": {"scenario": sc.name, "file": str(sc.path) if sc.path else None,
                    "overrides": sc.overrides, "runs": configs},
     }
-    text = json.dumps(doc, indent=2, sort_keys=True, default=_json_default) + "\n"
+    text = json.dumps(_finite_or_null(doc), indent=2, sort_keys=True, default=_json_default,
+                      allow_nan=False) + "\n"
     _atomic_write(out / "metrics.json", lambda p: p.write_text(text))
     doc["out"] = str(out)
     return doc
+
+
+def _finite_or_null(obj: Any) -> Any:
+    """NaN and infinities as JSON null (strict JSON; the row's status says why)."""
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_null(v) for v in obj]
+    if isinstance(obj, (float, np.floating)) and not math.isfinite(float(obj)):
+        return None
+    return obj
 
 
 def _json_default(obj: Any) -> Any:

@@ -307,3 +307,15 @@ def test_chirp_bandwidth_thesis_rule_takes_the_smallest_maximum_above_3db() -> N
     assert res["status"] == 0.0 and 40.0 < res["min_peak_time_s"] < 50.0
     f_dip = 2 * np.pi * (f0 + (f1 - f0) * res["min_peak_time_s"] / dur)
     assert res["thesis_rule_rad_s"] == pytest.approx(f_dip)
+
+
+def test_metrics_json_is_strict_json_with_null_for_a_missing_value(tmp_path: Path) -> None:
+    """A bandwidth that was not reached is NaN in Python; metrics.json holds null (strict JSON,
+    no NaN token) and the row's status says why."""
+    from orchestrator.scenario import _finite_or_null
+
+    row = compare(_spec(kind="chirp_bandwidth"), float("nan"), {"status": "not reached"})
+    text = json.dumps(_finite_or_null({"rows": [row], "x": [math.inf, 1.0]}), allow_nan=False)
+    back = json.loads(text)
+    assert back["rows"][0]["ours"] is None and back["rows"][0]["status"] == "not reached"
+    assert back["x"] == [None, 1.0]
