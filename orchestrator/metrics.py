@@ -45,6 +45,25 @@ def chirp_frequency(t: np.ndarray, f0: float, f1: float, duration: float,
     return f0 * (f1 / f0) ** (tau / duration)
 
 
+def chirp_cycles(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: float,
+                 start_time: float = 0.0) -> dict[str, np.ndarray]:
+    """Per complete reference cycle (between upward crossings of ``bias``, from ``start_time``):
+    the time of the response's maximum (``time``), that maximum above the bias (``peak``) and
+    the response's amplitude, half its peak-to-peak (``amplitude``)."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    r = np.asarray(reference, dtype=float) - bias
+    up = np.nonzero((r[:-1] < 0.0) & (r[1:] >= 0.0))[0] + 1
+    up = up[t[up] >= start_time]
+    peaks, amps, times = [], [], []
+    for a, b in itertools.pairwise(up):
+        k = a + int(np.argmax(y[a:b]))
+        peaks.append(y[k] - bias)
+        amps.append(0.5 * float(np.max(y[a:b]) - np.min(y[a:b])))
+        times.append(t[k])
+    return {"time": np.array(times), "peak": np.array(peaks), "amplitude": np.array(amps)}
+
+
 def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: float,
                     amplitude: float, f0: float, f1: float, duration: float,
                     start_time: float = 0.0, method: str = "linear",
@@ -77,24 +96,15 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
     ``min_peak_rad`` / ``min_peak_time_s`` / ``min_peak_frequency_rad_s`` are that smallest
     maximum; ``thesis_below_3db`` says which of the two rules applied. NaN everywhere when the record holds fewer than two complete cycles (``cycles``).
     """
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    r = np.asarray(reference, dtype=float) - bias
-    up = np.nonzero((r[:-1] < 0.0) & (r[1:] >= 0.0))[0] + 1
-    up = up[t[up] >= start_time]
+    cyc = chirp_cycles(t, y, reference, bias, start_time)
     nan = float("nan")
-    if len(up) < 3:
+    if len(cyc["time"]) < 2:
         return {"bandwidth_rad_s": nan, "status": nan, "bound_rad_s": nan,
-                "min_amplitude_rad": nan, "thesis_below_3db": nan, "min_peak_rad": nan, "min_peak_frequency_rad_s": nan, "min_peak_time_s": nan,
+                "min_amplitude_rad": nan, "thesis_below_3db": nan, "min_peak_rad": nan,
+                "min_peak_frequency_rad_s": nan, "min_peak_time_s": nan,
                 "thesis_rule_rad_s": nan, "bandwidth_time_s": nan,
-                "cycles": float(max(0, len(up) - 1))}
-    peaks, amps, times = [], [], []
-    for a, b in itertools.pairwise(up):
-        k = a + int(np.argmax(y[a:b]))
-        peaks.append(y[k] - bias)
-        amps.append(0.5 * float(np.max(y[a:b]) - np.min(y[a:b])))
-        times.append(t[k])
-    peaks_a, amps_a, times_a = np.array(peaks), np.array(amps), np.array(times)
+                "cycles": float(len(cyc["time"]))}
+    peaks_a, amps_a, times_a = cyc["peak"], cyc["amplitude"], cyc["time"]
 
     def w(tk: float) -> float:
         return float(2.0 * np.pi * chirp_frequency(np.array([tk]), f0, f1, duration,

@@ -47,7 +47,8 @@ A scenario file is a system description (the keys of :mod:`orchestrator.system`:
     # hlines (numbers or { y, label }), metrics (keys whose seed/requirement are drawn; default:
     # the metrics computed on one of the panel's y), mask (draw a series only where its
     # metric's mask holds, default true), split (a curve > 10x the others' range on its own
-    # axis, default true), ylim, xlim
+    # axis, default true), ylim, xlim; or, instead of y, chirp_gain = "METRIC" (the chirp
+    # metric's per-cycle gain and maximum position with the -3 dB level)
 
 Verdicts (the rule every ``[[metrics]]`` entry follows)
 --------------------------------------------------------
@@ -488,12 +489,12 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
 
     for k, p in enumerate(raw.get("plots", [])):
         where = f"plots[{k}]"
-        found = check_plot(p, where, keys)
+        found = check_plot(p, where, {m.key: m.kind for m in metrics})
         problems.extend(found)
         if found:
             continue
         for j, panel in enumerate(p["panels"]):
-            for y in panel["y"]:
+            for y in panel.get("y", []):
                 problems.extend(_check_expr(str(y), names, f"{where}.panels[{j}]"))
         for f in p.get("faults", []):
             problems.extend(_check_expr(str(f), names, f"{where}.faults"))

@@ -26,6 +26,11 @@ A panel::
                                                 # drawn on its own (right) axis (default true)
       ylim = [0, 2], xlim = [0, 50] }
 
+    { chirp_gain = "bandwidth_rad_s" }          # instead of y: the chirp metric's reading per
+                                                # cycle - the gain (half peak-to-peak / A) and
+                                                # the maximum position / A (the thesis'),
+                                                # with the -3 dB level and the metric's marks
+
 What a reviewer reads at a glance:
 
 - one colour per signal: the same expression has the same colour in every panel and every
@@ -57,7 +62,8 @@ if TYPE_CHECKING:
     from orchestrator.scenario import MetricSpec, Scenario
 
 PLOT_KEYS = {"file", "title", "panels", "faults"}
-PANEL_KEYS = {"y", "labels", "ylabel", "hlines", "metrics", "mask", "split", "ylim", "xlim"}
+PANEL_KEYS = {"y", "labels", "ylabel", "hlines", "metrics", "mask", "split", "ylim", "xlim",
+              "chirp_gain"}
 SPLIT_RATIO = 10.0
 # signals: tab10 without its red (red is kept for requirements and faults), then tab20b
 _PALETTE = [matplotlib.colormaps["tab10"](k) for k in range(10) if k != 3] + \
@@ -65,9 +71,13 @@ _PALETTE = [matplotlib.colormaps["tab10"](k) for k in range(10) if k != 3] + \
 _SIZE_KINDS = ("mean_abs", "rms", "max_abs")
 
 
-def check_plot(spec: Any, where: str, metric_keys: Sequence[str]) -> list[str]:
+def check_plot(spec: Any, where: str, metric_keys: Sequence[str] | Mapping[str, str]
+               ) -> list[str]:
     """Problems of one ``[[plots]]`` entry's keys and types (expressions are checked by the
-    scenario loader); clear messages naming the entry and panel."""
+    scenario loader); clear messages naming the entry and panel. ``metric_keys``: the
+    scenario's metric keys (a mapping key -> kind lets ``chirp_gain`` check the kind)."""
+    kinds = (dict(metric_keys) if isinstance(metric_keys, Mapping)
+             else dict.fromkeys(metric_keys, ""))
     if not isinstance(spec, dict):
         return [f"{where}: must be a table with 'file' and 'panels'"]
     problems = [f"{where}: unknown key {k!r} (allowed: {', '.join(sorted(PLOT_KEYS))})"
@@ -91,6 +101,17 @@ def check_plot(spec: Any, where: str, metric_keys: Sequence[str]) -> list[str]:
             continue
         problems += [f"{pw}: unknown key {k!r} (allowed: {', '.join(sorted(PANEL_KEYS))})"
                      for k in sorted(set(panel) - PANEL_KEYS)]
+        gain = panel.get("chirp_gain")
+        if gain is not None:
+            if "y" in panel:
+                problems.append(f"{pw}: 'chirp_gain' draws its own series; leave out 'y'")
+            if not isinstance(gain, str) or gain not in kinds:
+                problems.append(f"{pw}: 'chirp_gain' names {gain!r}, which is not a metric of "
+                                f"this scenario ({', '.join(kinds)})")
+            elif kinds[gain] not in ("", "chirp_bandwidth"):
+                problems.append(f"{pw}: 'chirp_gain' needs a chirp_bandwidth metric, {gain!r} "
+                                f"is {kinds[gain]}")
+            continue
         ys = panel.get("y")
         if not isinstance(ys, list) or not ys or not all(isinstance(y, str) for y in ys):
             problems.append(f"{pw}: needs 'y' (a non-empty list of expressions)")
@@ -126,8 +147,8 @@ def check_plot(spec: Any, where: str, metric_keys: Sequence[str]) -> list[str]:
             problems.append(f"{pw}: 'metrics' must be a list of metric keys")
         else:
             problems += [f"{pw}: 'metrics' names {m!r}, which is not a metric of this "
-                         f"scenario ({', '.join(metric_keys)})"
-                         for m in ms if m not in metric_keys]
+                         f"scenario ({', '.join(kinds)})"
+                         for m in ms if m not in kinds]
     return problems
 
 
@@ -139,9 +160,13 @@ def colour_map(sc: Scenario) -> dict[str, Any]:
     """One colour per plotted expression, the same in every panel and figure of a scenario:
     assigned in order of first appearance over all figures."""
     colours: dict[str, Any] = {}
+    by_key = {m.key: m for m in sc.metrics}
     for spec in sc.plots:
         for panel in spec["panels"]:
-            for y in panel["y"]:
+            ys = panel.get("y", [])
+            if "chirp_gain" in panel and panel["chirp_gain"] in by_key:
+                ys = [by_key[panel["chirp_gain"]].expr]
+            for y in ys:
                 if str(y) not in colours:
                     colours[str(y)] = _PALETTE[len(colours) % len(_PALETTE)]
     return colours
@@ -289,6 +314,63 @@ def _draw_metric(ax: Any, spec: MetricSpec, t: np.ndarray, colour: Any,
                       .rstrip() if first else None)
 
 
+def _draw_latches(ax: Any, t: np.ndarray, latches: Sequence[tuple[str, float, int]]) -> None:
+    for f, tl, code in latches:
+        ax.axvspan(tl, float(t[-1]), color="tab:red", alpha=0.10, linewidth=0,
+                   label=f"fault latched: {f} = {code} (0x{code:X}) at {tl:.3g} s")
+        ax.axvline(tl, color="tab:red", linewidth=0.9, alpha=0.6)
+
+
+def _legend(ax: Any, extra: Any = None) -> None:
+    handles, lbls = ax.get_legend_handles_labels()
+    if extra is not None:
+        h2, l2 = extra.get_legend_handles_labels()
+        handles, lbls = handles + h2, lbls + l2
+    # outside the axes, so that guides and fault marks never hide the data
+    ax.legend(handles, lbls, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7,
+              borderaxespad=0.0)
+
+
+def _chirp_gain_panel(ax: Any, spec: MetricSpec, ns: Mapping[str, np.ndarray],
+                      colours: Mapping[str, Any], values: Mapping[str, float],
+                      signals: Mapping[str, Mapping[str, Any]],
+                      latches: Sequence[tuple[str, float, int]]) -> None:
+    """The chirp reading per cycle, on the samples the metric reads (its window and mask)."""
+    from orchestrator import metrics as mt
+    from orchestrator.scenario import evaluate
+
+    t = ns["time"]
+    sig = signals.get(str(spec.signal))
+    if sig is None:
+        ax.text(0.5, 0.5, f"chirp signal {spec.signal} not known", transform=ax.transAxes)
+        return
+    y = evaluate(spec.expr, ns)
+    sel = mt.window(t, spec.after, spec.until) & np.isfinite(y)
+    if spec.mask is not None:
+        sel &= evaluate(spec.mask, ns) > 0.5
+    ref = ns.get(str(spec.signal))
+    if ref is None:
+        from orchestrator.signals import signal_table
+
+        ref = signal_table(sig, float(t[0]), float(t[-1]), 1e-4, "chirp")(t)
+    amp, bias = float(sig["amplitude"]), float(sig.get("bias", 0.0))
+    cyc = mt.chirp_cycles(t[sel], y[sel], np.asarray(ref)[sel], bias,
+                          float(sig.get("start_time", 0.0)))
+    colour = colours.get(spec.expr, "k")
+    ax.plot(cyc["time"], cyc["amplitude"] / amp, color=colour, linewidth=1.2,
+            label="gain per cycle: half peak-to-peak / A")
+    ax.plot(cyc["time"], cyc["peak"] / amp, color=colour, linewidth=0.8, linestyle="--",
+            alpha=0.7, label="maximum position above the bias / A (the thesis' reading)")
+    ax.axhline(10.0 ** (-3.0 / 20.0), color="0.3", linestyle="--", linewidth=0.8,
+               label="-3 dB (0.708)")
+    ax.axhline(1.0, color="0.6", linestyle=":", linewidth=0.8, label="gain 1")
+    _draw_metric(ax, spec, t, colour, values.get(spec.key), sig, values)
+    _draw_latches(ax, t, latches)
+    ax.set_ylabel(f"{spec.key}: response / A")
+    ax.grid(True, alpha=0.3)
+    _legend(ax)
+
+
 def plot_scenario(sc: Scenario, ns: Mapping[str, np.ndarray], out: Path,
                   values: Mapping[str, float] | None = None,
                   signals: Mapping[str, Mapping[str, Any]] | None = None) -> list[Path]:
@@ -329,6 +411,10 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
         fig, axes = plt.subplots(len(panels), 1, figsize=(13, 2.6 * len(panels) + 0.8),
                                  sharex=True, constrained_layout=True, squeeze=False)
         for ax, panel in zip(axes[:, 0], panels, strict=True):
+            if "chirp_gain" in panel:
+                _chirp_gain_panel(ax, by_key[str(panel["chirp_gain"])], ns, colours, values,
+                                  signals, latches)
+                continue
             labels = [str(x) for x in panel.get("labels", panel["y"])]
             exprs = [str(y) for y in panel["y"]]
             curves, names = [], []
@@ -360,28 +446,19 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
                 hl = (h.get("label") if isinstance(h, dict) else None) or f"guide y = {hy:g}"
                 ax.axhline(hy, color="0.3", linestyle="--", linewidth=0.8, label=hl)
             drawn = panel.get("metrics")
-            mspecs = ([by_key[k] for k in drawn] if drawn is not None
+            mspecs = ([by_key[str(k)] for k in drawn] if drawn is not None
                       else [m for e in exprs for m in by_expr.get(e, [])])
             for m in mspecs:
                 colour = colours.get(m.expr, "k")
                 ax_m = right if (k_split is not None and m.expr == exprs[k_split]) else ax
                 chirp = signals.get(str(m.signal)) if m.signal else None
                 _draw_metric(ax_m, m, t, colour, values.get(m.key), chirp, values)
-            for n, (f, tl, code) in enumerate(latches):
-                ax.axvspan(tl, float(t[-1]), color="tab:red", alpha=0.10, linewidth=0,
-                           label=f"fault latched: {f} = {code} (0x{code:X}) at {tl:.3g} s")
-                ax.axvline(tl, color="tab:red", linewidth=0.9, alpha=0.6 + 0.0 * n)
+            _draw_latches(ax, t, latches)
             if "xlim" in panel:
                 ax.set_xlim(*panel["xlim"])
             ax.set_ylabel(str(panel.get("ylabel", "")))
             ax.grid(True, alpha=0.3)
-            handles, lbls = ax.get_legend_handles_labels()
-            if right is not None:
-                h2, l2 = right.get_legend_handles_labels()
-                handles, lbls = handles + h2, lbls + l2
-            # outside the axes, so that guides and fault marks never hide the data
-            ax.legend(handles, lbls, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7,
-                      borderaxespad=0.0)
+            _legend(ax, right)
         axes[-1, 0].set_xlabel("time [s]")
         fig.suptitle(str(spec.get("title", sc.title)), fontsize=10)
         figures.append((str(spec["file"]), fig))

@@ -167,3 +167,34 @@ def test_plot_keys_are_validated_with_clear_errors() -> None:
     assert "'split' must be true or false" in text
     assert "'ylim' must be [low, high] with low < high" in text
     assert check_plot({"file": "a.png", "panels": [{"y": ["a"]}]}, "p", []) == []
+
+
+def test_chirp_gain_panel_draws_the_per_cycle_gain_of_a_known_lag() -> None:
+    """A first-order lag 1/(1 + s/wc), wc = 2 rad/s, driven by a slow chirp: the panel's gain
+    per cycle follows |G| = 1/sqrt(1 + (w/wc)^2) at each cycle's chirp frequency (to 3 %, the
+    quasi-steady sweep), and the -3 dB level is a labelled guide."""
+    from scipy import signal
+
+    wc, f0, f1, dur = 2.0, 0.01, 1.0, 200.0
+    t = np.arange(0.0, dur, 2e-3)
+    ref = 1.0 + np.sin(2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t**2))
+    _, y, _ = signal.lsim(([1.0], [1.0 / wc, 1.0]), ref - 1.0, t)
+    ns = {"time": t, "plant.theta_p": y + 1.0, "ctl.theta_ref_ext": ref}
+    chirp = {"type": "chirp", "f0": f0, "f1": f1, "duration": dur, "amplitude": 1.0,
+             "bias": 1.0}
+    bw = MetricSpec(key="bw", kind="chirp_bandwidth", expr="plant.theta_p",
+                    signal="ctl.theta_ref_ext", after=20.0)
+    sc = _scenario([bw], [{"file": "a.png", "panels": [{"chirp_gain": "bw"}]}])
+    [(_, fig)] = scenario_figures(sc, ns, {"bw": wc}, {"ctl.theta_ref_ext": chirp})
+    ax = fig.axes[0]
+    gain = next(ln for ln in ax.get_lines() if ln.get_label().startswith("gain per cycle"))
+    tc, g = np.asarray(gain.get_xdata()), np.asarray(gain.get_ydata())
+    assert tc.min() >= 20.0                                   # the metric's window
+    w = 2 * np.pi * (f0 + (f1 - f0) * tc / dur)
+    np.testing.assert_allclose(g, 1 / np.sqrt(1 + (w / wc) ** 2), rtol=0.03)
+    assert "-3 dB (0.708)" in _legend(ax)
+    matplotlib.pyplot.close(fig)
+    # the loader's check: chirp_gain names a chirp metric and replaces y
+    text = "\n".join(check_plot({"file": "a.png", "panels": [
+        {"chirp_gain": "mae", "y": ["x"]}]}, "p", {"mae": "mean_abs"}))
+    assert "leave out 'y'" in text and "needs a chirp_bandwidth metric" in text
