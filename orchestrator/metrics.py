@@ -45,49 +45,88 @@ def chirp_frequency(t: np.ndarray, f0: float, f1: float, duration: float,
     return f0 * (f1 / f0) ** (tau / duration)
 
 
-def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: float,
-                    amplitude: float, f0: float, f1: float, duration: float,
-                    start_time: float = 0.0, method: str = "linear",
-                    level: float = 10.0 ** (-3.0 / 20.0)) -> dict[str, float]:
-    """-3 dB bandwidth from a chirp tracking run, as thesis section 4.3 reads it off its
-    Figs. 4.8, 4.12 and 4.13.
-
-    The reference is ``bias + amplitude sin(phi(t))``; every cycle of the reference (between
-    its upward crossings of ``bias``) gives one "maximum position", ``max(y) - bias`` over the
-    cycle. The bandwidth is the instantaneous chirp frequency (rad/s) of the first cycle whose
-    maximum falls below ``level * amplitude`` (-3 dB: 0.708 of 1 rad). When no cycle falls below
-    it, the thesis takes the frequency of the cycle with the smallest maximum ("the maximum
-    position does not go below 0.708 rad, therefore the bandwidth will be considered as the
-    frequency at 33 seconds"); ``below_3db`` says which rule applied. When even the smallest
-    maximum reaches the full ``amplitude`` (to 0.1 %) (no attenuation anywhere) that rule would pick noise;
-    the loop then followed to the end of the chirp and the bandwidth is reported as the chirp's
-    end frequency, a lower bound (``at_least`` = 1; the thesis' "more than 2 pi rad/s" of
-    section 4.2). Cycles are taken at their peak time; the last, incomplete cycle is ignored.
-    """
+def chirp_cycles(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: float,
+                 start_time: float = 0.0) -> dict[str, np.ndarray]:
+    """Per complete reference cycle (between upward crossings of ``bias``, from ``start_time``):
+    the time of the response's maximum (``time``), that maximum above the bias (``peak``) and
+    the response's amplitude, half its peak-to-peak (``amplitude``)."""
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     r = np.asarray(reference, dtype=float) - bias
     up = np.nonzero((r[:-1] < 0.0) & (r[1:] >= 0.0))[0] + 1
     up = up[t[up] >= start_time]
-    if len(up) < 2:
-        return {"bandwidth_rad_s": float("nan"), "below_3db": float("nan"),
-                "min_peak_rad": float("nan"), "cycles": float(max(0, len(up) - 1))}
-    peaks, times = [], []
+    peaks, amps, times = [], [], []
     for a, b in itertools.pairwise(up):
         k = a + int(np.argmax(y[a:b]))
         peaks.append(y[k] - bias)
+        amps.append(0.5 * float(np.max(y[a:b]) - np.min(y[a:b])))
         times.append(t[k])
-    peaks_a, times_a = np.array(peaks), np.array(times)
+    return {"time": np.array(times), "peak": np.array(peaks), "amplitude": np.array(amps)}
+
+
+def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: float,
+                    amplitude: float, f0: float, f1: float, duration: float,
+                    start_time: float = 0.0, method: str = "linear",
+                    level: float = 10.0 ** (-3.0 / 20.0)) -> dict[str, float]:
+    """-3 dB bandwidth from a chirp tracking run: measured where it is seen, never bounded by
+    the chirp.
+
+    The reference is ``bias + amplitude sin(phi(t))``; every complete cycle of the reference
+    (between its upward crossings of ``bias``) gives the response's amplitude over the cycle,
+    ``(max(y) - min(y)) / 2`` - the gain times ``amplitude`` for a quasi-steady sweep, whatever
+    the response's offset (a steady tracking error shifts the maximum, not the amplitude). The
+    -3 dB point is the instantaneous chirp frequency (rad/s) of the first cycle whose amplitude
+    falls below ``level * amplitude`` (section 4.3: "the frequency at -3 dB of gain").
+    ``status``:
+
+    - ``1`` (measured): a cycle after the first falls below -3 dB; ``bandwidth_rad_s`` is its
+      frequency;
+    - ``0`` (not reached within the chirp): no analysed cycle falls below -3 dB;
+      ``bandwidth_rad_s`` is NaN and ``bound_rad_s`` the frequency of the last analysed cycle,
+      a lower bound (the bandwidth is above it);
+    - ``-1`` (below the chirp start): already the first cycle is below -3 dB (the thesis'
+      LQRI at M = 5 kg, "lower than 0.063 rad/s"); ``bandwidth_rad_s`` is NaN and
+      ``bound_rad_s`` the frequency of that first cycle, an upper bound.
+
+    Beside it, the thesis' own reading of Figs. 4.8, 4.12 and 4.13, on the "maximum position"
+    ``max(y) - bias`` of each cycle: ``thesis_rule_rad_s`` is the frequency of the first cycle
+    whose maximum falls below ``level * amplitude`` (0.708 of 1 rad), or when none does, of the
+    cycle with the smallest maximum (section 4.3: "the maximum position does not go below 0.708
+    rad, therefore the bandwidth will be considered as the frequency at 33 seconds");
+    ``min_peak_rad`` / ``min_peak_time_s`` / ``min_peak_frequency_rad_s`` are that smallest
+    maximum; ``thesis_below_3db`` says which of the two rules applied. NaN everywhere when the record holds fewer than two complete cycles (``cycles``).
+    """
+    cyc = chirp_cycles(t, y, reference, bias, start_time)
+    nan = float("nan")
+    if len(cyc["time"]) < 2:
+        return {"bandwidth_rad_s": nan, "status": nan, "bound_rad_s": nan,
+                "min_amplitude_rad": nan, "thesis_below_3db": nan, "min_peak_rad": nan,
+                "min_peak_frequency_rad_s": nan, "min_peak_time_s": nan,
+                "thesis_rule_rad_s": nan, "bandwidth_time_s": nan,
+                "cycles": float(len(cyc["time"]))}
+    peaks_a, amps_a, times_a = cyc["peak"], cyc["amplitude"], cyc["time"]
+
+    def w(tk: float) -> float:
+        return float(2.0 * np.pi * chirp_frequency(np.array([tk]), f0, f1, duration,
+                                                   start_time, method)[0])
+
     threshold = level * amplitude
-    below = np.nonzero(peaks_a < threshold)[0]
-    k = int(below[0]) if len(below) else int(np.argmin(peaks_a))
-    # to 0.1 %: the sampled peak of a followed sine lies a little below the true one
-    at_least = not len(below) and bool(peaks_a.min() >= amplitude * (1.0 - 1e-3))
-    if at_least:
-        f = chirp_frequency(np.array([start_time + duration]), f0, f1, duration, start_time,
-                            method)[0]
+    k_min = int(np.argmin(peaks_a))
+    peak_below = np.nonzero(peaks_a < threshold)[0]
+    out = {"min_peak_rad": float(peaks_a[k_min]), "min_peak_time_s": float(times_a[k_min]),
+           "min_peak_frequency_rad_s": w(times_a[k_min]), "cycles": float(len(peaks_a)),
+           "thesis_rule_rad_s": w(times_a[peak_below[0] if len(peak_below) else k_min]),
+           "thesis_below_3db": float(len(peak_below) > 0),
+           "min_amplitude_rad": float(amps_a.min())}
+    below = np.nonzero(amps_a < threshold)[0]
+    if not len(below):
+        out.update(bandwidth_rad_s=nan, status=0.0, bound_rad_s=w(times_a[-1]),
+                   bandwidth_time_s=nan)
+    elif below[0] == 0:
+        out.update(bandwidth_rad_s=nan, status=-1.0, bound_rad_s=w(times_a[0]),
+                   bandwidth_time_s=float(times_a[0]))
     else:
-        f = chirp_frequency(np.array([times_a[k]]), f0, f1, duration, start_time, method)[0]
-    return {"bandwidth_rad_s": float(2.0 * np.pi * f), "below_3db": float(len(below) > 0),
-            "min_peak_rad": float(peaks_a.min()), "bandwidth_time_s": float(times_a[k]),
-            "cycles": float(len(peaks_a)), "at_least": float(at_least)}
+        k = int(below[0])
+        out.update(bandwidth_rad_s=w(times_a[k]), status=1.0, bound_rad_s=nan,
+                   bandwidth_time_s=float(times_a[k]))
+    return out
