@@ -260,6 +260,7 @@ def load() -> C.CDLL:
     _sig(lib, "payload_estimate_static", F, F, F, F, F, P(i32))
     _sig(lib, "payload_init_incremental", None, P(PayloadInc), F)
     _sig(lib, "payload_update_incremental", F, P(PayloadInc), F, F, F)
+    _sig(lib, "payload_update_incremental_bounded", F, P(PayloadInc), F, F, F, F, F, P(i32))
     _sig(lib, "gainsets_find", C.c_void_p, i32)
     _sig(lib, "gainsets_count", i32)
     _sig(lib, "gainsched_eval_gains", i32, C.c_void_p, F, F, P(F))

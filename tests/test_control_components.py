@@ -307,3 +307,92 @@ def test_disabled_and_nan_give_safe_output() -> None:
         oc = cl.OutputCommand()
         lib.output_map_current(C.byref(op), u, en, C.byref(oc))
         assert (oc.enable, oc.i_cmd, oc.duty_counts) == (0, 0.0, int(0.1 * 4095))
+
+
+# ---- payload estimate near theta_p = 0: Appendix C winds up, the bounded form does not --------
+
+def _appendix_c_update(tau_pay: float, tau_vsm: float, theta_p: float, gain: float) -> float:
+    """Appendix C lines 376-377, re-typed: e = |T_vsm| - |T_pay sin(theta_p)|; T_pay += 0.05 e."""
+    return tau_pay + gain * (abs(tau_vsm) - abs(tau_pay * math.sin(theta_p)))
+
+
+def test_appendix_c_incremental_estimate_winds_up_at_theta_p_zero() -> None:
+    # 0.43 N m of VSM torque held with the link hanging (theta_p = 0), 5 s at 1 ms: the update
+    # integrates |tau_vsm| at 0.05 per sample, 0.05 x 0.43 x 5000 = 107.5 N m (the loose end).
+    e = cl.PayloadInc()
+    lib.payload_init_incremental(C.byref(e), 0.0)
+    ref = 0.0
+    for _ in range(5000):
+        est = lib.payload_update_incremental(C.byref(e), 0.43, 0.0, 0.05)
+        ref = _appendix_c_update(ref, 0.43, 0.0, 0.05)
+    assert ref == pytest.approx(0.05 * 0.43 * 5000, rel=1e-9)
+    assert est == pytest.approx(ref, rel=1e-4) and est > 100.0
+    # and below zero its fixed point is unstable: a negative estimate runs away
+    lib.payload_init_incremental(C.byref(e), -1.0)
+    for _ in range(200):
+        est = lib.payload_update_incremental(C.byref(e), 0.43, 1.0, 0.05)
+    assert est < -10.0
+
+
+def test_bounded_incremental_estimate_is_frozen_where_unobservable_and_clamped() -> None:
+    e = cl.PayloadInc()
+    frozen = C.c_int32(-1)
+    sin_min, tau_max = 0.1, 9.23
+    # the same 5 s at theta_p = 0: held at its initial value, flagged
+    lib.payload_init_incremental(C.byref(e), 0.35)
+    for _ in range(5000):
+        est = lib.payload_update_incremental_bounded(C.byref(e), 0.43, 0.0, 0.05, sin_min, tau_max,
+                                                     C.byref(frozen))
+    assert est == pytest.approx(0.35) and frozen.value == 1
+    # just inside the guard (|sin| < 0.1, either sign of theta_p): still frozen
+    for th in (0.0999, -0.0999):
+        est = lib.payload_update_incremental_bounded(C.byref(e), 2.0, th, 0.05, sin_min, tau_max,
+                                                     C.byref(frozen))
+        assert est == pytest.approx(0.35) and frozen.value == 1
+    # observable: the Appendix C recurrence exactly, converging to Eq. 4.20's tau_vsm / sin
+    theta_p, tau_pay = 1.1, 2.40
+    ref = 0.35
+    for _ in range(400):
+        est = lib.payload_update_incremental_bounded(C.byref(e), tau_pay * math.sin(theta_p),
+                                                     theta_p, 0.05, sin_min, tau_max,
+                                                     C.byref(frozen))
+        ref = _appendix_c_update(ref, tau_pay * math.sin(theta_p), theta_p, 0.05)
+        assert est == pytest.approx(ref, rel=1e-4) and frozen.value == 0
+    assert est == pytest.approx(tau_pay, rel=1e-4)
+    # Eq. 4.20's fixed point beyond the schedule's domain (2.69 N m at sin = 0.12 -> 22 N m):
+    # clamped to tau_max, not beyond
+    for _ in range(5000):
+        est = lib.payload_update_incremental_bounded(C.byref(e), 2.69, 0.12, 0.05, sin_min,
+                                                     tau_max, C.byref(frozen))
+        assert est <= tau_max
+    assert 2.69 / math.sin(0.12) > tau_max and est == pytest.approx(tau_max)
+    # a magnitude: never below 0 (Appendix C from -1 runs away, see above)
+    lib.payload_init_incremental(C.byref(e), -1.0)
+    est = lib.payload_update_incremental_bounded(C.byref(e), 0.43, 1.0, 0.05, sin_min, tau_max,
+                                                 C.byref(frozen))
+    assert est == 0.0
+
+
+def test_controller_payload_estimate_stays_bounded_with_the_link_hanging() -> None:
+    # GS-LQR + constant admittance (incremental estimator) on engineering inputs: link hanging
+    # at theta_p = 0 with a VSM deflection that holds 0.43 N m (Eq. 3.10 solved for theta_d).
+    p = cl.exo_params(1)
+    p.input_units = 1
+    c3, c1 = p.vsm_c3, p.vsm_c1
+
+    def deflection(tau: float) -> float:    # the real root of Eq. 3.10 (c2, c0 ~ 0)
+        return float(np.real(next(r for r in np.roots([c3, 0.0, c1, -tau]) if abs(r.imag) < 1e-12)))
+
+    theta_d = deflection(0.43)
+    sets = [tomllib.loads(f.read_text()) for f in (cl.CONTROL / "gainsets").glob("*.toml")]
+    x_max = next(s["scheduling"]["x_max"] for s in sets if s.get("id") == p.gainset_id)
+    ctl = cl.Exo(p)
+    for _ in range(5000):
+        out = ctl.step(cl.ExoInputs(0.0, 0.0, 0.0, 0.0, 270.0 * theta_d, 0.0, 0.0))
+    assert out.tau_vsm == pytest.approx(0.43, rel=1e-3)
+    assert out.tau_pay_hat == pytest.approx(p.tau_pay_init) and out.status & 0x0004
+    # arm at 0.12 rad (observable) with 2.69 N m: Eq. 4.20 asks 22 N m, clamped at x_max
+    theta_d = deflection(2.69)
+    for _ in range(3000):
+        out = ctl.step(cl.ExoInputs(0.0, 0.0, 0.0, 0.12, 270.0 * (0.12 + theta_d), 0.0, 0.0))
+    assert out.tau_pay_hat == pytest.approx(x_max, rel=1e-6) and not out.status & 0x0004

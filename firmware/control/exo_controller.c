@@ -408,7 +408,17 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
         }
         tau_pay_hat = s->tau_pay_static;
     } else {
-        tau_pay_hat = payload_update_incremental(&s->pay_inc, out->tau_vsm, theta_p, p->payload_gain);
+        /* Appendix C's update, frozen where |sin theta_p| < payload_sin_min (not observable there,
+           else it winds up without bound) and clamped to [0, x_max of the gain set's domain] */
+        const gainsched_set *dom = gainsets_find(p->gainset_id);
+        const float tau_max = (dom != (const gainsched_set *)0) ? dom->x_max : (float)INFINITY;
+        int32_t frozen = 0;
+        tau_pay_hat = payload_update_incremental_bounded(&s->pay_inc, out->tau_vsm, theta_p,
+                                                         p->payload_gain, p->payload_sin_min,
+                                                         tau_max, &frozen);
+        if (frozen) {
+            status |= SAFETY_STATUS_PAYLOAD_GUARD;
+        }
     }
     for (i = 0; i < 6; ++i) {
         out->ekf_x[i] = (p->estimator == EXO_EST_EKF) ? s->ekf.x[i] : 0.0f;

@@ -81,7 +81,8 @@ typedef struct {
     float B_motor;                         /* B_m + beta B_vsm (EKF) */
     /* ---- payload estimation (section 4.3, Appendix C) ---- */
     float payload_gain;                    /* 0.05 per sample (Appendix C) */
-    float payload_sin_min;                 /* Eq. 4.20 guard on |sin theta_p| */
+    float payload_sin_min;                 /* Eq. 4.20 guard on |sin theta_p| (static: held;
+                                              incremental: frozen, payload.h) */
     float tau_pay_init;                    /* initial estimate [N m] */
     /* ---- high level (chapter 5) ---- */
     float M_a, B_a, G_a;                   /* admittance Eq. 5.1 */

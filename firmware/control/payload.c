@@ -32,3 +32,21 @@ float payload_update_incremental(payload_incremental *e, float tau_vsm, float th
     e->tau_pay = e->tau_pay + gain * err;
     return e->tau_pay;
 }
+
+float payload_update_incremental_bounded(payload_incremental *e, float tau_vsm, float theta_p,
+                                         float gain, float sin_min, float tau_max, int32_t *frozen)
+{
+    const int32_t hold = fabsf(ctl_sinf(theta_p)) < sin_min;
+    if (frozen) {
+        *frozen = hold;
+    }
+    if (!hold) {
+        (void)payload_update_incremental(e, tau_vsm, theta_p, gain);
+    }
+    if (e->tau_pay < 0.0f) {
+        e->tau_pay = 0.0f;
+    } else if (e->tau_pay > tau_max) {
+        e->tau_pay = tau_max;
+    }
+    return e->tau_pay;
+}
