@@ -49,6 +49,7 @@ class ExoParams(C.Structure):
         ("I_max", f32), ("duty_offset", f32), ("pwm_full_scale", f32), ("duty_clamp", f32),
         ("theta_p_min", f32), ("theta_p_max", f32), ("theta_d_max", f32), ("tau_act_max", f32),
         ("omega_p_max", f32), ("omega_m_max", f32), ("gain_update_every", i32),
+        ("ff_stiffness", i32),
     ]
 
 

@@ -396,3 +396,34 @@ def test_controller_payload_estimate_stays_bounded_with_the_link_hanging() -> No
     for _ in range(3000):
         out = ctl.step(cl.ExoInputs(0.0, 0.0, 0.0, 0.12, 270.0 * (0.12 + theta_d), 0.0, 0.0))
     assert out.tau_pay_hat == pytest.approx(x_max, rel=1e-6) and not out.status & 0x0004
+
+
+def test_feedforward_secant_variant_uses_tau_vsm_over_theta_d() -> None:
+    """ff_stiffness = 1: the deflection term of Appendix C's F_pre, n K4 tau_pay / k, takes the
+    secant tau_vsm/theta_d = c3 theta_d^2 + c1 of Eq. 3.10 instead of the tangent K_tot = 3 c3
+    theta_d^2 + c1 (Eq. 3.11); the gains stay scheduled on the tangent. Default: the tangent."""
+    n, beta, k_t = 270.0, 0.65 / 270.0**2, 0.0281
+    outs = {}
+    for mode in (0, 1):
+        p = cl.exo_params(8)         # GS-LQR position control
+        p.input_units = 1
+        p.ff_stiffness = mode
+        ctl = cl.Exo(p)
+        for _ in range(20):
+            out = ctl.step(cl.ExoInputs(0.0, 0.0, 0.0, 1.0, n * (1.0 + 0.3), 0.0, 1.2))
+        outs[mode] = out
+    td = outs[0].theta_d
+    assert td == pytest.approx(0.3, abs=1e-4)
+    tangent, secant = 3 * 15.13 * td**2 + 1.596, 15.13 * td**2 + 1.596
+    for mode, k in ((0, tangent), (1, secant)):
+        out = outs[mode]
+        assert out.k_sched == pytest.approx(tangent, rel=1e-4)      # schedule: tangent in both
+        K, x = list(out.K), out.tau_pay_hat
+        F = K[1] + K[3] * n * (x / k + 1.0) + n * beta * x / k_t
+        assert out.F == pytest.approx(F, rel=1e-4), mode
+    assert list(outs[0].K) == pytest.approx(list(outs[1].K), rel=1e-6)
+    assert abs(outs[1].F - outs[0].F) > 0.05 * abs(outs[0].F)         # the variants differ
+    p = cl.exo_params()
+    p.ff_stiffness = 2
+    code = lib.exo_params_validate(C.byref(p))
+    assert code != 0 and b"ff_stiffness" in lib.exo_params_describe(code)

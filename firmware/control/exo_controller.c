@@ -93,6 +93,7 @@ void exo_params_set_defaults(exo_params *p)
     p->omega_m_max = 1600.0f;      /* ~15000 rpm (Appendix C comment) */
 
     p->gain_update_every = 1;      /* every sample; the DUE firmware sets its own (due_config.h) */
+    p->ff_stiffness = EXO_FF_TANGENT; /* Appendix C: K_tot */
 }
 
 int32_t exo_params_set_preset(exo_params *p, int32_t preset)
@@ -142,7 +143,7 @@ const char *exo_params_describe(int32_t code)
     switch (code) {
     case EXO_PARAM_OK: return "parameters valid";
     case EXO_PARAM_TS: return "sample period ts must be finite and in (0, 0.1] s";
-    case EXO_PARAM_MODE: return "unknown input_units, low_level, high_level, estimator, tau_act_source or admittance_method";
+    case EXO_PARAM_MODE: return "unknown input_units, low_level, high_level, estimator, tau_act_source, admittance_method or ff_stiffness";
     case EXO_PARAM_GAINSET: return "gainset_id names no compiled-in gain set";
     case EXO_PARAM_CALIBRATION: return "sensor calibration gains must be non-zero and raw ranges ordered";
     case EXO_PARAM_FILTER: return "arm_ewma_alpha must be in (0, 1] and averaging windows in 1..16";
@@ -244,6 +245,9 @@ int32_t exo_params_validate(const exo_params *p)
     }
     if (p->gain_update_every < 1 || p->gain_update_every > 1000) {
         return EXO_PARAM_SCHEDULE_RATE;
+    }
+    if (p->ff_stiffness != EXO_FF_TANGENT && p->ff_stiffness != EXO_FF_SECANT) {
+        return EXO_PARAM_MODE;
     }
     return EXO_PARAM_OK;
 }
@@ -481,8 +485,16 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
                 }
             }
             if (all || (GAINSCHED_N_GAINS - 1) % every == s->gain_phase) {
+                /* deflection term of F: tangent K_tot (Appendix C) or the secant tau_vsm/theta_d
+                   of the same model (-> c1 at theta_d = 0), clamped like the schedule */
+                float k_ff = ys;
+                if (p->ff_stiffness == EXO_FF_SECANT) {
+                    const float sec = (fabsf(out->theta_d) > 1.0e-6f) ? out->tau_vsm / out->theta_d
+                                                                      : p->vsm_c1;
+                    k_ff = ctl_clamp_float(sec, set->y_min, set->y_max);
+                }
                 s->F_held = (set->feedforward == GAINSCHED_FF_APPENDIX_C)
-                                ? gainsched_compute_feedforward(s->K_held, xs, ys, p->n_gear, beta,
+                                ? gainsched_compute_feedforward(s->K_held, xs, k_ff, p->n_gear, beta,
                                                                 k_out)
                                 : 0.0f;
             }

@@ -39,6 +39,12 @@ enum {
     EXO_EST_EKF = 3             /* EKF states, payload and stiffness (ekf.h) */
 };
 enum { EXO_TAU_SENSOR = 0, EXO_TAU_SENSORLESS = 1 };
+enum {
+    EXO_FF_TANGENT = 0,         /* Appendix C: F's deflection term tau_pay / K_tot, the tangent
+                                   stiffness at the measured deflection (default, what ran) */
+    EXO_FF_SECANT = 1           /* tau_pay / (tau_vsm / theta_d), the secant: the deflection that
+                                   holds a torque is torque / secant (analysis variant) */
+};
 
 enum {
     EXO_PRESET_GSLQR_CONSTANT = 1,   /* GS-LQR + constant admittance (section 7.3.1) */
@@ -111,6 +117,8 @@ typedef struct {
                                               between, the last values are held.  1 (default):
                                               every sample.  N >= 4: one polynomial per sample,
                                               the full schedule refreshed every N samples. */
+    int32_t ff_stiffness;                  /* EXO_FF_*: stiffness in the GS-LQR feed-forward F
+                                              (Appendix C form, gainsched.h); appended */
 } exo_params;
 
 typedef struct {

@@ -3,8 +3,9 @@
  * firmware/control/exo_controller.h and calls the very functions the DUE control interrupt calls.
  *
  * The configuration is the manifest's constant `configuration` (an EXO_PRESET_*); the tunable
- * parameters of the FMU (M_a, B_a, G_a, advantage, tau_pay_hand, tau_pay_init, lqri_G_p, gain set,
- * the monitor limits theta_d_max and omega_m_max, input units, Ts; reference = 1 selects theta_ref_ext as the high level) are written over the preset, in float, as the firmware stores them.  model_sample is the control
+ * parameters of the FMU (M_a, B_a, G_a, advantage, tau_pay_hand, tau_pay_init, payload_gain,
+ * ff_stiffness, lqri_G_p, gain set, the monitor limits theta_d_max and omega_m_max, input units,
+ * Ts; reference = 1 selects theta_ref_ext as the high level) are written over the preset, in float, as the firmware stores them.  model_sample is the control
  * interrupt: raw counts (or calibrated values) in, duty/dir/enable/current out.
  */
 #include <stddef.h>
@@ -32,6 +33,8 @@ static int32_t fill_params(const ModelData *m, exo_params *p)
     p->theta_d_max = (float)m->r[R_theta_d_max];
     p->omega_m_max = (float)m->r[R_omega_m_max];
     p->gain_update_every = m->i[I_gain_update_every];
+    p->payload_gain = (float)m->r[R_payload_gain];
+    p->ff_stiffness = m->i[I_ff_stiffness];
     if (m->i[I_reference] == 1) p->high_level = EXO_HIGH_EXTERNAL; /* theta_ref_ext */
     return 0;
 }
