@@ -62,7 +62,7 @@ def test_payload_estimation_plant_payload_is_eq_7_1(ch7: dict[str, dict], tag: s
     s = _series(doc)
     sin = np.sin(s["plant.theta_p"])
     sel = sin > 0.3
-    assert sel.sum() > 1000                       # the voluntary torque lifts the arm
+    assert sel.sum() > 1000                       # the reference lifts the arm
     amp = s["plant.tau_pay"][sel] / sin[sel]
     expect = (M_ACT_CUFF * L_P + mass * L_M) * G
     assert np.allclose(amp, expect, rtol=1e-9)
@@ -72,21 +72,28 @@ def test_payload_estimation_plant_payload_is_eq_7_1(ch7: dict[str, dict], tag: s
     assert 0.0 <= m["tau_pay_hat_mean"] <= 20.0
 
 
-def test_payload_estimate_errs_by_the_users_share(ch7: dict[str, dict]) -> None:
-    """Eq. 4.20 reads tau_vsm as payload. With the user pushing through the cuff the link
-    balance (Eq. 3.14, quasi-static) is tau_vsm = tau_pay - tau_act: the estimate falls short of
-    the payload by tau_act/sin theta_p. Checked: at M = 1.1 kg the estimate is below the actual
-    2.348 N m (the thesis' sign, Fig. 7.1), and the heavier payload gives the larger estimate."""
+def test_payload_estimate_without_a_user_is_the_dead_weight(ch7: dict[str, dict]) -> None:
+    """Section 7.1 as Eq. 7.1 counts it: the force sensor and cuff are payload, no user in the
+    cuff, so tau_act = 0 and the quasi-static link balance (Eq. 4.17) is tau_vsm = tau_pay sin
+    theta_p: Eq. 4.20 returns the Eq. 7.1 amplitude up to the link's dynamics. Checked: no
+    interaction torque; the plant's own tau_vsm / sin theta_p averages within 10 % of the
+    amplitude (the quasi-static balance holds); the estimate is not above it by more than 2 % and
+    not more than 10 % below ('slightly underestimates', Fig. 7.1); heavier payload, larger
+    estimate. (With a user pushing, Eq. 4.18 makes it tau_pay - tau_act/sin theta_p: the scenario
+    notes give the measured numbers.)"""
     m0 = ch7["thesis.payload_estimation_m0"]["metrics"]
     m1 = ch7["thesis.payload_estimation_m1_1"]["metrics"]
-    assert m1["estimate_error_rel"] < 0.0
     assert m1["tau_pay_hat_mean"] > m0["tau_pay_hat_mean"]
-    s = _series(ch7["thesis.payload_estimation_m1_1"])
-    sel = (s["time"] > 5.0) & (np.sin(s["plant.theta_p"]) > 0.5)
-    short = (s["plant.tau_pay"] - s["plant.tau_vsm"])[sel]
-    # the user's share of the payload is what the VSM does not carry: positive on average
-    assert np.mean(short) > 0.0
-    assert np.mean(np.abs(short - s["arm.tau_act"][sel])) < 0.5 * np.mean(np.abs(short))
+    for tag, mass in [("m0", 0.0), ("m1_1", 1.1)]:
+        doc = ch7[f"thesis.payload_estimation_{tag}"]
+        s = _series(doc)
+        assert np.max(np.abs(s["arm.tau_act"])) < 1e-9
+        sel = (s["time"] > 5.0) & (np.sin(s["plant.theta_p"]) > 0.5)
+        amp = (M_ACT_CUFF * L_P + mass * L_M) * G
+        quasi = np.mean(s["plant.tau_vsm"][sel] / np.sin(s["plant.theta_p"][sel]))
+        assert abs(quasi - amp) < 0.1 * amp, tag
+        rel = doc["metrics"]["estimate_error_rel"]
+        assert -0.10 < rel < 0.02, tag
 
 
 def test_robot_compensation_is_below_the_uncompensated_difference(ch7: dict[str, dict]) -> None:
