@@ -459,3 +459,68 @@ def test_joint_coupler_slips_under_overload() -> None:
         counts.append(int(res["slip_count"][-1]))
         assert np.max(np.abs(res["tau_elastic"])) <= 116.4 * (1 + 1e-9)
     assert counts[0] == counts[1] and counts[0] >= 2
+
+
+# ---- magnetic coupler: what 100 % deflection is (mag_full_pitch) -------------------------------
+
+
+def _half_pitch_reference(phi: float, n: int, tau_max: float, k: int) -> tuple[float, float]:
+    """Eqs. 6, 7, 11 with 100 % at half a pole pitch, pi/n ("the rotor pole exactly between
+    the stator magnets"): x = n phi/pi - 2k, period 2 pi/n in phi; tau_bar = 1.5 x - 0.5 x^3."""
+    x = n * phi / math.pi - 2 * k
+    return (1.5 * x - 0.5 * x**3) * tau_max, tau_max * (1.5 - 1.5 * x**2) * n / math.pi
+
+
+def test_coupler_full_pitch_default_is_eq_8_as_printed_half_pitch_selectable() -> None:
+    n, tau_max = 4, 4.0                 # MAG at Delta = 0: tau_max = mag_tau_max_a
+    base = {**MAG, "mag_gap_delta": 0.0}
+    # default (1): the peak (100 %) one pitch 2 pi/n away, as Eq. 8 is printed
+    with instance("VSM", "2", "ME", initialize=False) as inst:
+        assert inst.get("mag_full_pitch") == 1.0
+    peak = evaluate("VSM", {**base, "theta_in": 0.999999 * 2 * math.pi / n}, ["tau_vsm"])
+    assert peak["tau_vsm"] == pytest.approx(tau_max, rel=1e-6)
+    # 0.5: the peak at pi/n, twice the stiffness, the next stable position one pitch away
+    half = {**base, "mag_full_pitch": 0.5}
+    for frac, k in ((0.0, 0), (0.3, 0), (0.5, 0), (0.999999, 0), (-0.7, 0), (1.2, 1), (1.9, 1)):
+        phi = frac * math.pi / n
+        out = evaluate("VSM", {**half, "theta_in": phi}, ["tau_vsm", "k_vsm", "pole_index"])
+        tau, S = _half_pitch_reference(phi, n, tau_max, k)
+        assert out["pole_index"] == k, frac
+        assert out["tau_vsm"] == pytest.approx(tau, rel=1e-12, abs=1e-12), frac
+        assert out["k_vsm"] == pytest.approx(S, rel=1e-12, abs=1e-12), frac
+    k0 = evaluate("VSM", {**half, "theta_in": 0.0}, ["k_vsm"])["k_vsm"]
+    k1 = evaluate("VSM", {**base, "theta_in": 0.0}, ["k_vsm"])["k_vsm"]
+    assert k0 == pytest.approx(2.0 * k1, rel=1e-12)
+
+
+@pytest.mark.parametrize("model", ["VSM", "MagneticVSAJoint"])
+def test_coupler_full_pitch_outside_0_1_rejected(model: str) -> None:
+    """0 passes the manifest's [0, 1] range and is refused by the model's validation, named;
+    beyond the range the setter already refuses (FMI error status)."""
+    extra = {"vsm_type": 3} if model == "VSM" else {}
+    with instance(model, "2", "ME", params={"mag_full_pitch": 0.0, **extra},
+                  initialize=False) as inst:
+        with pytest.raises(FMICallException):
+            inst.initialize()
+        assert any("mag_full_pitch" in m for m in inst.messages), inst.messages
+        inst.initialized = False
+    for value in (-0.5, 1.5):
+        with pytest.raises(FMICallException), instance(
+                model, "2", "ME", params={"mag_full_pitch": value, **extra}, initialize=False):
+            pass
+
+
+def test_joint_half_pitch_reading_needs_half_the_poles_for_table_1() -> None:
+    """Table 1 fixes the 100 % angle, not n: S(0) = tau_max c / phi_100 (Eq. 11 at x = 0).
+    With the joint's 36 poles and 116.4 N m, one pitch (10 deg) gives Table 1's 1000 N m/rad;
+    the half-pitch reading doubles it (2000, outside 100 : 1000), and 18 poles at half a pitch
+    give the same 10 deg and 1000 N m/rad again."""
+    one = evaluate("MagneticVSAJoint", {"sigma": 0.0}, ["stiffness"])["stiffness"]
+    half = evaluate("MagneticVSAJoint", {"sigma": 0.0, "mag_full_pitch": 0.5},
+                    ["stiffness"])["stiffness"]
+    half18 = evaluate("MagneticVSAJoint", {"sigma": 0.0, "mag_full_pitch": 0.5, "mag_n_poles": 18},
+                      ["stiffness"])["stiffness"]
+    phi100 = 2 * math.pi / 36
+    assert one == pytest.approx(116.4 * 1.5 / phi100, rel=1e-9)
+    assert half == pytest.approx(2.0 * one, rel=1e-9)
+    assert half18 == pytest.approx(one, rel=1e-9)

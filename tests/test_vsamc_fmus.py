@@ -245,7 +245,8 @@ def test_joint_parameters_agree_with_the_joint_fmu() -> None:
     """The controller's model of the joint carries the joint FMU's names, types, units and start
     values (the joint manifest is the source; a change there must be made here too)."""
     shared = {"mag_n_poles", "mag_tau_max_a", "mag_gap_A", "delta_max", "M_link", "m_link",
-              "l_link", "g", "B_motor", "B_sigma", "r_sigma", "mag_a", "mag_b", "mag_c", "mag_d"}
+              "l_link", "g", "B_motor", "B_sigma", "r_sigma", "mag_a", "mag_b", "mag_c", "mag_d",
+              "mag_full_pitch"}
     joint = {v.name: v for v in read_model_description(fmu("MagneticVSAJoint", "3")).modelVariables}
     for name in CONTROLLERS:
         ctl = {v.name: v for v in read_model_description(fmu(name, "3")).modelVariables}
@@ -525,3 +526,20 @@ def test_closed_loop_in_libcosim() -> None:
     # Eqs. 17-20 give tau_m = K_p q_d; sigma_d = Delta_d r_sigma (Eq. 28)
     assert tau_m == pytest.approx(LIB_DEFAULTS["K_p"] * Q_STEP, rel=1e-5)
     assert sigma_d == pytest.approx(gap_for(500.0) * RS, rel=1e-4)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_controller_model_follows_the_full_pitch_convention(name: str) -> None:
+    """The controller's coupler model uses the joint's 100 % convention (mag_full_pitch):
+    Eq. 8's x = n phi / (2 pi f) and Eq. 11's S_0 = tau_max c n / (2 pi f), re-derived for
+    f = 1 (as printed) and f = 0.5 (half a pitch) at a motor-side deflection of 0.05 rad."""
+    for f in (1.0, 0.5):
+        ctl = Slave(name, "3")
+        try:
+            ctl.init(mag_full_pitch=f)
+            ctl.set_reals(MEAS, [0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
+            ctl.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=TS)
+            assert ctl.get("phi_equiv") == pytest.approx(NP * 0.05 / (2 * math.pi * f), rel=1e-5)
+            assert ctl.get("S_0") == pytest.approx(TMAX_A * 1.5 * NP / (2 * math.pi * f), rel=1e-5)
+        finally:
+            ctl.close()

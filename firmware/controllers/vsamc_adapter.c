@@ -27,7 +27,9 @@ static void fill_params(const ModelData *m, vsamc_params *p)
     p->mode = m->i[I_configuration];
     p->traj_mode = m->i[I_traj_mode];
     p->stiffness_control = m->b[B_stiffness_control] ? 1 : 0;
-    p->n_poles = (float)m->i[I_mag_n_poles];
+    /* the controller's coupler model uses n only as Eq. 8's scale n/(2 pi): with 100 % at
+       mag_full_pitch pole pitches that scale is (n / mag_full_pitch)/(2 pi) */
+    p->n_poles = (float)(m->i[I_mag_n_poles] / m->r[R_mag_full_pitch]);
     p->tau_max_A = (float)m->r[R_mag_tau_max_a];
     p->gap_A = (float)m->r[R_mag_gap_A];
     p->delta_max = (float)m->r[R_delta_max];
@@ -98,6 +100,11 @@ int model_validate(const ModelData *m, char *msg, size_t len)
     if (m->i[I_mag_n_poles] % 2 != 0) {
         snprintf(msg, len, "mag_n_poles = %d must be even (n/2 pole pairs, VSA-MC Eq. 8)",
                  (int)m->i[I_mag_n_poles]);
+        return 1;
+    }
+    if (!(m->r[R_mag_full_pitch] > 0.0 && m->r[R_mag_full_pitch] <= 1.0)) {
+        snprintf(msg, len, "mag_full_pitch = %g must be in (0, 1] (100 %% deflection in pole pitches, "
+                 "VSA-MC Eq. 8)", m->r[R_mag_full_pitch]);
         return 1;
     }
     code = vsamc_params_validate(&p);

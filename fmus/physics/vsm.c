@@ -132,7 +132,7 @@ double vsm_mag_tau_max(const VsmMagParams *p, double delta)
 
 double vsm_mag_equiv_deflection(const VsmMagParams *p, double phi)
 {
-    return (double)p->n_poles * phi / VSM_TWO_PI;   /* Eq. 8 */
+    return (double)p->n_poles * phi / (VSM_TWO_PI * p->full_pitch);   /* Eq. 8 */
 }
 
 int vsm_mag_pole_index(const VsmMagParams *p, double phi)
@@ -157,7 +157,7 @@ VsmOut vsm_mag_eval(const VsmMagParams *p, double delta, double phi, int k)
     const double tbar = ((p->a * x + p->b) * x + p->c) * x + p->d;              /* Eq. 7 */
     const double sbar = (3.0 * p->a * x + 2.0 * p->b) * x + p->c;
     out.tau = tbar * tmax;                                                      /* Eq. 6 */
-    out.k = tmax * sbar * (double)p->n_poles / VSM_TWO_PI;                      /* Eq. 11 */
+    out.k = tmax * sbar * (double)p->n_poles / (VSM_TWO_PI * p->full_pitch);   /* Eq. 11 */
     return out;
 }
 
@@ -233,6 +233,9 @@ int vsm_validate(const VsmParams *p, char *msg, size_t len)
         const VsmMagParams *m = &p->mag;
         if (m->n_poles < 2 || (m->n_poles % 2) != 0) {
             return fail(msg, len, "mag_n_poles must be an even number >= 2 (Eq. 8, pole pairs)");
+        }
+        if (!(m->full_pitch > 0.0 && m->full_pitch <= 1.0)) {
+            return fail(msg, len, "mag_full_pitch must be in (0, 1] (100 % deflection in pole pitches 2 pi/n, Eq. 8)");
         }
         if (!(m->tau_max_a > 0.0)) return fail(msg, len, "mag_tau_max_a must be > 0 (Eq. 9)");
         if (!(m->gap_a > 0.0)) return fail(msg, len, "mag_gap_A must be > 0 (air gap, Eq. 9)");

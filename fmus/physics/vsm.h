@@ -39,9 +39,16 @@ typedef struct {
     double r_pulley;    /* R: pulley radius [m] */
 } VsmGeomParams;
 
-/* VSA-MC paper Eqs. 6-11. */
+/* VSA-MC paper Eqs. 6-11.
+ * 100 % deflection (the maximum torque, where the coupler pushes through; Fig. 9) lies at
+ *   phi_100 = full_pitch 2 pi / n,   so that Eq. 8 reads phi_bar = n phi / (2 pi full_pitch).
+ * full_pitch = 1 is Eq. 8 as printed (100 % one pole pitch 2 pi/n from the stable position;
+ * default).  full_pitch = 0.5 reads "the rotor pole exactly between the stator magnets" as half a
+ * pitch, pi/n.  The curve repeats every 2 phi_100 (the next stable position after a push-through).
+ * The choice and its reasons: fmus/models/README.md, "Magnetic coupler". */
 typedef struct {
     int n_poles;        /* n: number of poles (Eq. 8); n_poles/2 pole pairs */
+    double full_pitch;  /* phi_100 in pole pitches 2 pi/n, in (0, 1] (1: Eq. 8 as printed) */
     double tau_max_a;   /* tau_max at Delta = 0, i.e. K / A^3 (Eq. 9) [N m] */
     double gap_a;       /* A: initial (minimal) equivalent gap (Eq. 9) [m] */
     double a, b, c, d;  /* cubic of the normalised torque (Eq. 7) [-] */
@@ -86,7 +93,7 @@ double vsm_geom_min_centre_distance(const VsmGeomParams *p);
 /* ---- (c) magnetic coupler, VSA-MC Eqs. 6-11 ------------------------------------- */
 /* tau_max = K / (A + Delta)^3 with K = tau_max_a * A^3 (Eq. 9). */
 double vsm_mag_tau_max(const VsmMagParams *p, double delta);
-/* Equivalent deflection phi_bar = n phi / (2 pi) (Eq. 8). */
+/* Equivalent deflection phi_bar = n phi / (2 pi full_pitch) (Eq. 8; 1 = 100 %). */
 double vsm_mag_equiv_deflection(const VsmMagParams *p, double phi);
 /* Pole-pair (slip) index k of a deflection: the pole pair whose stable equilibrium
    phi_bar = 2k is nearest, k = floor((phi_bar + 1) / 2).  phi_bar = +1 (100 %) already
@@ -96,8 +103,9 @@ int vsm_mag_pole_index(const VsmMagParams *p, double phi);
    vsm_mag_pole_index(phi). */
 double vsm_mag_local_deflection(const VsmMagParams *p, double phi, int k);
 /* Torque and stiffness (Eqs. 6, 7, 11) evaluated relative to pole pair k.  With
-   k = vsm_mag_pole_index(phi) the torque is periodic in phi with period 4 pi / n
-   = 2 pi / (n/2 pole pairs) and jumps from +tau_max to -tau_max at |x| = 1 (slip). */
+   k = vsm_mag_pole_index(phi) the torque is periodic in phi with period 2 phi_100
+   = 4 pi full_pitch / n (full_pitch = 1: 2 pi / (n/2 pole pairs)) and jumps from +tau_max to
+   -tau_max at |x| = 1 (slip).  Stiffness S = tau_max tau_bar'(x) n / (2 pi full_pitch) (Eq. 11). */
 VsmOut vsm_mag_eval(const VsmMagParams *p, double delta, double phi, int k);
 /* Slip hysteresis h (in units of x): the slip surface is |x| = 1 + h, so that at the
    located event |x| > 1 holds whichever side of the crossing the importer's event
@@ -121,7 +129,7 @@ VsmOut vsm_eval(const VsmParams *p, double theta_d, int pole_index);
 /* Parameter validity of the selected variant.  Returns 0 when valid; otherwise writes a
    message naming the offending field (with the given name prefix for the manifest
    variable, e.g. "vsm_type", "k_s") and returns 1.  Names used: vsm_type, N_sections,
-   k_s, F0, L13, l1, l3, R_pulley, mag_n_poles, mag_tau_max_a, mag_gap_A, mag_gap_delta,
+   k_s, F0, L13, l1, l3, R_pulley, mag_n_poles, mag_full_pitch, mag_tau_max_a, mag_gap_A, mag_gap_delta,
    mag_a/mag_b/mag_c/mag_d (the cubic must be finite). */
 int vsm_validate(const VsmParams *p, char *msg, size_t len);
 

@@ -27,6 +27,7 @@ static VsmParams vsm_params_from_model(const ModelData *m)
     p.geom.l3 = m->r[R_l3];
     p.geom.r_pulley = m->r[R_R_pulley];
     p.mag.n_poles = (int)m->i[I_mag_n_poles];
+    p.mag.full_pitch = m->r[R_mag_full_pitch];
     p.mag.tau_max_a = m->r[R_mag_tau_max_a];
     p.mag.gap_a = m->r[R_mag_gap_A];
     p.mag.a = m->r[R_mag_a];

@@ -6,7 +6,8 @@
  *   B ddtheta    = tau_m - K(theta - q, sigma) - D_motor dtheta              (Eq. 12)
  *   B_sigma ddsigma = tau_sigma                                              (Eq. 29)
  *   Delta = sigma / r_sigma (Eq. 28), clamped to the screw travel [0, delta_max];
- *   K = tau_bar(x) tau_max(Delta), x = n phi/(2 pi) - 2k (Eqs. 6-9), k = engaged pole pair.
+ *   K = tau_bar(x) tau_max(Delta), x = n phi/(2 pi f) - 2k (Eqs. 6-9, f = mag_full_pitch, 1 as
+ *   printed), k = engaged pole pair.
  * The screw is non-backdrivable (paper, controller section), so the magnetic axial force
  * does not appear in Eq. 29.  Slip (push-through at 100 % equivalent deflection) is a state
  * event: z_slip = (1 + h)^2 - x^2 crosses zero, model_event_update moves k to the pole pair the
@@ -24,6 +25,7 @@ static VsmMagParams mag_params(const ModelData *m)
 {
     VsmMagParams p;
     p.n_poles = (int)m->i[I_mag_n_poles];
+    p.full_pitch = m->r[R_mag_full_pitch];
     p.tau_max_a = m->r[R_mag_tau_max_a];
     p.gap_a = m->r[R_mag_gap_A];
     p.a = m->r[R_mag_a];
