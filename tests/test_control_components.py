@@ -178,8 +178,8 @@ def test_toml_coefficients_agree_with_appendix_b_as_printed() -> None:
             assert a == pytest.approx(b, rel=1e-8, abs=1e-15), g.name
 
 
-@pytest.mark.parametrize("x,y", [(0.35, 1.596), (2.40, 2.1), (5.0, 8.0), (7.5, 15.0), (9.0, 30.0),
-                                 (1.0, 39.0)])
+@pytest.mark.parametrize("x,y", [(0.35, 1.596), (2.40, 2.1), (5.0, 8.0), (7.5, 15.0), (9.0, 16.0),
+                                 (1.0, 16.4)])   # inside the fitted domain (y <= 16.4)
 def test_c_gains_match_appendix_b_polynomials(x: float, y: float) -> None:
     ptr = lib.gainsets_find(1)
     assert ptr
@@ -230,6 +230,12 @@ def test_gains_clamp_outside_the_domain() -> None:
     assert lib.gainsched_eval_gains(ptr, 50.0, 0.5, K) == 1
     lib.gainsched_eval_gains(ptr, 9.3, 1.596, Kc)
     assert list(K) == list(Kc)
+    # above the fitted stiffness range (16.4 N m/rad, codegen/GAIN_DESIGN.md) the gains are
+    # those at its edge, not the extrapolated polynomials (K2 ~ 7e3 A/rad at 39 N m/rad)
+    assert lib.gainsched_eval_gains(ptr, 1.0, 39.0, K) == 1
+    lib.gainsched_eval_gains(ptr, 1.0, 16.4, Kc)
+    assert list(K) == list(Kc)
+    assert abs(K[1] - appendix_b_polynomial("K2", APPENDIX_B_PRINTED["K2"], 1.0, 16.4)) < 1e-3
     assert lib.gainsets_find(999) is None
 
 
