@@ -42,7 +42,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import control
@@ -435,15 +435,27 @@ def agreement(set_gains: np.ndarray, lqr: np.ndarray, n: float, label: str,
                      int(np.sum(np.sign(set_gains) != np.sign(lqr))), int(set_gains.size))
 
 
+FIT_OBJECTIVES = ("scaled", "log", "median")
+
+
 def fit_beta_n2(set_gains: np.ndarray, p: PlantParameters, xs: Sequence[float],
-                ys: Sequence[float], bounds: tuple[float, float] = (0.3, 30.0)) -> float:
-    """The beta n^2 whose LQR comes closest to ``set_gains`` (len(xs), len(ys), 4) in least
-    squares, each gain scaled by its RMS over the grid (so K1..K4 weigh alike); bounded scalar
-    search in log(beta n^2). beta n^2 = 1/eta for beta = 1/(eta n^2), eta for beta = eta/n^2."""
+                ys: Sequence[float], bounds: tuple[float, float] = (0.3, 30.0),
+                objective: str = "scaled") -> float:
+    """The beta n^2 whose LQR comes closest to ``set_gains`` (len(xs), len(ys), 4); bounded
+    scalar search in log(beta n^2). beta n^2 = 1/eta for beta = 1/(eta n^2), eta for
+    beta = eta/n^2. Objectives: "scaled" least squares of the differences, each gain scaled
+    by its RMS over the grid (so K1..K4 weigh alike; the default); "log" least squares of
+    ln|K_set / K_lqr|; "median" the median relative error (robust to the knee at M = 0)."""
+    if objective not in FIT_OBJECTIVES:
+        raise ValueError(f"objective {objective!r} not one of {FIT_OBJECTIVES}")
     rms = np.sqrt(np.mean(set_gains**2, axis=(0, 1)))
 
     def cost(log_bn2: float) -> float:
         lqr = lqr_grid(p, xs, ys, beta=math.exp(log_bn2) / p.n**2)
+        if objective == "log":
+            return float(np.sum(np.log(np.abs(set_gains / lqr)) ** 2))
+        if objective == "median":
+            return float(np.median(np.abs(set_gains - lqr) / np.abs(lqr)))
         return float(np.sum(((set_gains - lqr) / rms) ** 2))
 
     res = optimize.minimize_scalar(cost, bounds=(math.log(bounds[0]), math.log(bounds[1])),
@@ -559,9 +571,39 @@ def comparison_report(p: PlantParameters | None = None, s: GainSet | None = None
                    + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
                    + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
                    f"{a.sign_flips} of {a.count} |")
+    lqr_default = lqr_grid(p, xs, ys)
+    a = agreement(thesis[1:], lqr_default[1:], p.n, "", p.beta * p.n**2)
+    out.append(f"| default, without the M = 0 row (payload >= {PAYLOAD_MAX_KG / (xs.size - 1):.2f}"
+               f" kg) | {p.beta * p.n**2:.3f} | "
+               + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
+               + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
+               f"{a.sign_flips} of {a.count} |")
+    # the other reading of x: the payload torque alone, M g l_M (the set evaluated at x - m_p l_p g)
+    shifted = np.array([[s.evaluate(float(x) - p.gravity_arm, float(y), clamp=False) for y in ys]
+                        for x in xs])
+    a = agreement(shifted, lqr_default, p.n, "", p.beta * p.n**2)
+    out.append(f"| default, x read as the payload torque M g l_M | {p.beta * p.n**2:.3f} | "
+               + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
+               + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
+               f"{a.sign_flips} of {a.count} |")
+    for label, q in (("default, but link inertia J_p only", replace(p, payload_adds_inertia=False)),
+                     ("default, but torque input (k_t = 1)", replace(p, k_t=1.0))):
+        bn2 = q.beta * q.n**2
+        a = agreement(thesis, lqr_grid(q, xs, ys), q.n, label, bn2)
+        out.append(f"| {label} | {bn2:.3f} | "
+                   + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
+                   + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
+                   f"{a.sign_flips} of {a.count} |")
     out += ["", (f"Free fit: beta n^2 = {bn2_fit:.3f}, i.e. eta = {1.0 / bn2_fit:.3f} if "
             f"beta = 1/(eta n^2) (eta_wg = {p.eta_wg}, eta_wg eta_mg = {p.eta_table:.3f}), or "
             f"eta = {bn2_fit:.2f} if beta = eta/n^2 (eta_g = {p.eta_g}).")]
+    others = {o: fit_beta_n2(thesis, p, xs, ys, objective=o) for o in FIT_OBJECTIVES[1:]}
+    out += ["Other objectives: " + ", ".join(
+        f"{o}: beta n^2 = {v:.3f} (eta = {1.0 / v:.3f})" for o, v in others.items()) + "."]
+    flips = np.argwhere(np.sign(thesis) != np.sign(lqr_default))
+    out += ["", "Opposite signs (default plant): " + ", ".join(
+        f"K{g + 1} at M = {(xs[i] - p.gravity_arm) / (p.g * p.l_M):.2f} kg, "
+        f"K_vsm = {ys[j]:.2f}" for i, j, g in flips) + "."]
     lim = stiffness_fit_limit(s, p)
     out += ["", (f"Fitted stiffness range: tolerance {100 * lim.tolerance:.2f} % (2 x the largest "
             f"e(y) for K_vsm {lim.interior[0]:.2f}..{lim.interior[1]:.2f}); e(y) exceeds it at "
@@ -576,6 +618,14 @@ def comparison_report(p: PlantParameters | None = None, s: GainSet | None = None
         k2 = [s.evaluate(float(x), y, clamp=False)[1] for x in xs]
         k2l = [lqr_gains(p, float(x), y)[1] for x in xs]
         out.append(f"| {y} | {min(k2):.3g} .. {max(k2):.3g} | {min(k2l):.3g} .. {max(k2l):.3g} |")
+    out += ["", "In x (beyond the payload range too): abs((K2 + n K4) / LQR - 1) at",
+            "", "| x [N m] | K_vsm = 4 | K_vsm = 8 | K_vsm = 12 |", "| --- | --- | --- | --- |"]
+    for x in (0.0, float(xs[0]), 3.0, 6.0, float(xs[-1]), 11.0, 12.0, 14.0):
+        cells = []
+        for y in (4.0, 8.0, 12.0):
+            ks, kl = s.evaluate(x, y, clamp=False), lqr_gains(p, max(x, p.gravity_arm), y)
+            cells.append(f"{100 * abs((ks[1] + p.n * ks[3]) / (kl[1] + p.n * kl[3]) - 1):.2f} %")
+        out.append(f"| {x:.3f} | " + " | ".join(cells) + " |")
     masses = np.linspace(0.0, PAYLOAD_MAX_KG, 12)
     stiff = np.linspace(p.poly_c1, s.y_max, 11)
     out += ["", (f"Stability of the Appendix B set (clamped as in the C code) on the linear model, "
@@ -594,8 +644,6 @@ def comparison_report(p: PlantParameters | None = None, s: GainSet | None = None
 
 
 def _with_efficiency(p: PlantParameters, source: int, convention: int) -> PlantParameters:
-    from dataclasses import replace
-
     return replace(p, efficiency_source=source, efficiency_convention=convention)
 
 
