@@ -47,6 +47,7 @@ matrices are exactly the update the C code performs.
 from __future__ import annotations
 
 import ctypes
+import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from functools import cache
@@ -60,6 +61,11 @@ from threadpoolctl import threadpool_limits
 from orchestrator.paths import fmu_path
 
 SCHEMES = ("exo_payload", "adaptive", "human_payload")
+# verdicts: continuous (the thesis' method), zoh (the same loop with a 1-sample hold of the
+# current and nothing else), sampled (the firmware as it runs: filters, differentiators,
+# discrete admittance, hold)
+MODES = ("continuous", "zoh", "sampled")
+MARGIN_KEY = {"continuous": "max_real", "zoh": "max_abs_z_zoh", "sampled": "max_abs_z"}
 G = 9.82  # Table 3.4
 
 # plant state order of the FMU (derivatives listed in modelDescription order)
@@ -113,7 +119,16 @@ class PlantLinearisation:
         """A parameter's start value from the model description (or the override)."""
         if name in self.parameters:
             return float(self.parameters[name])
-        return float(self.vars[name].start)
+        start = self.vars[name].start
+        if isinstance(start, str) and start.lower() in ("true", "false"):
+            return float(start.lower() == "true")
+        return float(start)
+
+    def payload_inertia(self, M: np.ndarray) -> np.ndarray:
+        """The inertia the plant adds to J_p for payload M: M l_M^2 when payload_adds_inertia
+        (the FMU's J_link, Eq. 3.14 with the point payload), else 0."""
+        adds = bool(self.value("payload_adds_inertia"))
+        return np.asarray(M, float) * self.value("l_M") ** 2 * (1.0 if adds else 0.0)
 
     def jacobian(self, M: float, k: float) -> tuple[np.ndarray, np.ndarray]:
         """A, B of the FMU at rest for payload M [kg] and linear stiffness k [N m/rad]."""
@@ -282,7 +297,7 @@ class Engine:
 
     def __init__(self, scheme: str, plant: PlantLinearisation | None = None,
                  controller: ControllerConstants | None = None, ts: float | None = None,
-                 gainset_id: int | None = None) -> None:
+                 gainset_id: int | None = None, adaptive_payload_inertia: bool = True) -> None:
         if scheme not in SCHEMES:
             raise StabilityError(f"unknown scheme {scheme!r}; expected one of {SCHEMES}")
         self.scheme = scheme
@@ -296,6 +311,12 @@ class Engine:
             c = ControllerConstants(**{**c.__dict__, "gainset_id": int(gainset_id)})
         self.c = c
         self.gains = gainset(c.gainset_id)
+        # adaptive scheme: M_a = f J with J the link inertia the plant has at payload M
+        # (J_p + M l_M^2 when the plant's payload_adds_inertia; Eq. 5.7 reads J_p as "the
+        # exoskeleton forearm inertia", a varying parameter of Eq. 5.3).  False: J_p alone, the
+        # C controller's constant (admittance_adapt_params gets p->J_p), for comparisons with
+        # the controller FMU.
+        self.adaptive_payload_inertia = bool(adaptive_payload_inertia)
 
     # ---- parts -----------------------------------------------------------------------
 
@@ -310,6 +331,13 @@ class Engine:
         # hand_lever (default l_M = 0.185 m, as the sensorless preset)
         tau_hand = p["M"] * p["hand_lever"] * G if self.scheme == "human_payload" else 0.0 * p["M"]
         k_h_eff = p["k_h"] + tau_hand
+        # gain scheduling point x: the payload torque amplitude the estimator of Eq. 4.20
+        # converges to (ideal estimate, as the thesis assumes): the VSM holds the link's gravity
+        # and, with the payload in the hand of a rigidly attached arm (section 5.2), the hand
+        # load as well, tau_vsm / sin(theta_p) -> (m_p l_p + M l) g.  (Scheduling the
+        # human-payload loop at m_p l_p g alone contradicted this - and what the controller
+        # FMU's estimator does in orchestrator/stability_confirm.py.)
+        x_sched = tau_pay_exo + tau_hand
         # rigid human coupling (Eq. 3.34): tau_act = -(m_h a_p + b_h omega_p + k_h theta_p),
         # a_p = row_p x + b_ti i + b_tt tau_act  (row of omega_p)
         ip, iw = PLANT_STATES.index("theta_p"), PLANT_STATES.index("omega_p")
@@ -326,20 +354,22 @@ class Engine:
         A_ph = A + B[:, :, 1:2] * c_tau[:, None, :]
         B_ph = B[:, :, 0]
         # gains at the ideal scheduling point (payload torque on the exoskeleton, k_L)
-        K = eval_gains(self.gains, tau_pay_exo, p["k_L"])
-        F = feedforward(self.gains, K, tau_pay_exo, p["k_L"], c)
+        K = eval_gains(self.gains, x_sched, p["k_L"])
+        F = feedforward(self.gains, K, x_sched, p["k_L"], c)
         k_scale = 1.0 / c.k_t if self.gains.output == "motor_torque" else 1.0
         # admittance parameters and the extra stiffness term of the admittance input
         M_a, B_a, G_a = p["M_a"].copy(), p["B_a"].copy(), p["G_a"].copy()
         extra = np.zeros_like(M_a)
         if self.scheme == "adaptive":
             f = 1.0 - p["advantage"]
-            M_a = np.clip(f * c.J_p, c.M_a_min, c.M_a_max)
+            J = c.J_p + (self.plant.payload_inertia(exo_M) if self.adaptive_payload_inertia
+                         else 0.0)
+            M_a = np.clip(f * J, c.M_a_min, c.M_a_max)
             G_a = np.clip(f * tau_pay_exo, c.G_a_min, c.G_a_max)
         elif self.scheme == "human_payload":
             extra = p["advantage"] * tau_hand + G_a  # Eqs. 5.11/5.12, sin theta ~ theta
         return {"A": A_ph, "B": B_ph, "c_tau": c_tau, "K": K * k_scale, "F": F * k_scale,
-                "M_a": M_a, "B_a": B_a, "G_a": G_a, "extra": extra}
+                "M_a": M_a, "B_a": B_a, "G_a": G_a, "extra": extra, "x_sched": x_sched}
 
     # ---- continuous closed loop ------------------------------------------------------
 
@@ -349,11 +379,7 @@ class Engine:
         n = len(p["k_L"])
         if np.any(q["M_a"] <= 0):
             raise StabilityError("the continuous admittance needs M_a > 0")
-        # K in the controller's state order [omega_p, theta_p, omega_m, theta_m] -> FMU order
-        Kx = np.zeros((n, 4))
-        order = {"omega_p": 0, "theta_p": 1, "omega_m": 2, "theta_m": 3}
-        for j, s in enumerate(PLANT_STATES):
-            Kx[:, j] = q["K"][:, order[s]]
+        Kx = self._state_gains(q)
         Acl = np.zeros((n, 6, 6))
         # i = -Kx x + F theta_ref
         Acl[:, :4, :4] = q["A"] - q["B"][:, :, None] * Kx[:, None, :]
@@ -367,6 +393,38 @@ class Engine:
         Acl[:, 5, 4] = -q["G_a"] / q["M_a"]
         Acl[:, 5, 5] = -q["B_a"] / q["M_a"]
         return Acl
+
+    @staticmethod
+    def _state_gains(q: dict[str, np.ndarray]) -> np.ndarray:
+        """K in the controller's state order [omega_p, theta_p, omega_m, theta_m] -> FMU order."""
+        Kx = np.zeros((len(q["K"]), 4))
+        order = {"omega_p": 0, "theta_p": 1, "omega_m": 2, "theta_m": 3}
+        for j, s in enumerate(PLANT_STATES):
+            Kx[:, j] = q["K"][:, order[s]]
+        return Kx
+
+    # ---- pure zero-order hold --------------------------------------------------------
+
+    def zoh(self, p: dict[str, np.ndarray], parts: dict[str, np.ndarray] | None = None
+            ) -> np.ndarray:
+        """(N, 6, 6) transition matrix of the loop with nothing but the sample-and-hold: the
+        continuous loop's plant + arm + admittance (Eqs. 4.3, 3.34, 5.1) discretised exactly at
+        the sample period, the GS-LQR law ``i = -K x + F theta_ref`` evaluated on the exact
+        states at the sample instants and held (ZOH) until the next one.  Differs from
+        :meth:`continuous` only by the hold; :meth:`sampled` adds the firmware's filters."""
+        q = parts or self._parts(p)
+        n = len(p["k_L"])
+        ts = self.c.ts
+        A_ol = self.continuous(p, {**q, "K": np.zeros_like(q["K"]),
+                                   "F": np.zeros_like(q["F"])})
+        K6 = np.zeros((n, 6))
+        K6[:, :4] = self._state_gains(q)
+        K6[:, 4] = -q["F"]
+        aug = np.zeros((n, 7, 7))
+        aug[:, :6, :6] = A_ol * ts
+        aug[:, :4, 6] = q["B"] * ts
+        E = scipy.linalg.expm(aug)
+        return E[:, :6, :6] - E[:, :6, 6][:, :, None] * K6[:, None, :]
 
     # ---- sampled-data closed loop ----------------------------------------------------
 
@@ -476,10 +534,20 @@ class Engine:
 
     # ---- verdicts --------------------------------------------------------------------
 
-    def margins(self, cfg: Mapping[str, Any], sampled: bool = True, continuous: bool = True
-                ) -> dict[str, np.ndarray]:
+    def matrix(self, p: dict[str, np.ndarray], mode: str,
+               parts: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """The closed-loop matrix of ``mode`` (MODES) for flat configuration arrays ``p``."""
+        if mode not in MODES:
+            raise StabilityError(f"mode must be one of {MODES}, not {mode!r}")
+        return {"continuous": self.continuous, "zoh": self.zoh,
+                "sampled": self.sampled}[mode](p, parts)
+
+    def margins(self, cfg: Mapping[str, Any], sampled: bool = True, continuous: bool = True,
+                zoh: bool = False) -> dict[str, np.ndarray]:
         """Stability margins for configurations (dict of broadcastable arrays): max real
-        part of the continuous loop's eigenvalues, max |z| of the sampled loop's."""
+        part of the continuous loop's eigenvalues (``max_real``), max |z| of the sampled
+        loop's with the firmware filters (``max_abs_z``) and of the pure-ZOH loop's
+        (``max_abs_z_zoh``)."""
         p = _arrays(cfg)
         out: dict[str, np.ndarray] = {}
         # many small matrices: BLAS threads only contend (measured 10-300x slower on 2 cores)
@@ -489,17 +557,42 @@ class Engine:
                 out["max_real"] = np.linalg.eigvals(self.continuous(p, q)).real.max(axis=1)
             if sampled:
                 out["max_abs_z"] = np.abs(np.linalg.eigvals(self.sampled(p, q))).max(axis=1)
+            if zoh:
+                out["max_abs_z_zoh"] = np.abs(np.linalg.eigvals(self.zoh(p, q))).max(axis=1)
         return out
 
+    def margin(self, cfg: Mapping[str, Any], mode: str) -> np.ndarray:
+        """The margin of one mode: max real part (continuous), max |z| (zoh, sampled)."""
+        m = self.margins(cfg, sampled=mode == "sampled", continuous=mode == "continuous",
+                         zoh=mode == "zoh")
+        return m[MARGIN_KEY[mode]]
+
     def stable(self, cfg: Mapping[str, Any], mode: str) -> np.ndarray:
-        m = self.margins(cfg, sampled=mode == "sampled", continuous=mode == "continuous")
-        return (m["max_real"] < 0.0) if mode == "continuous" else (m["max_abs_z"] < 1.0)
+        if mode not in MODES:
+            raise StabilityError(f"mode must be one of {MODES}, not {mode!r}")
+        m = self.margin(cfg, mode)
+        return (m < 0.0) if mode == "continuous" else (m < 1.0)
 
     def critical_stiffness(self, cfg: Mapping[str, Any], mode: str, k_min: float = 1.0,
+                           k_max: float = 39.0, tol: float = 1e-9) -> dict[str, Any]:
+        """Every stability change in k_L in [k_min, k_max] (thesis Figs. 5.5/5.6/5.13), for
+        each configuration in ``cfg`` (k_L in cfg is ignored): see :func:`stability_intervals`.
+
+        Returns ``k_crit`` (smallest unstable k_L; k_max when stable on the whole range, the
+        thesis' plane at 39 N m/rad), ``stable_all``, ``unstable_all``, ``changes`` (number of
+        verdict changes: > 1 means stability is not monotonic in k_L), ``crossings`` and
+        ``stable_intervals`` (per configuration: lists), ``unresolved`` (configurations whose
+        interpolant did not converge; always False for the continuous verdict)."""
+        return stability_intervals(self, cfg, mode, k_min, k_max, tol=tol)
+
+    def critical_stiffness_scan(self, cfg: Mapping[str, Any], mode: str, k_min: float = 1.0,
                            k_max: float = 39.0, scan: int = 20, tol: float = 1e-3
                            ) -> dict[str, np.ndarray]:
-        """Smallest k_L in [k_min, k_max] at which the loop is unstable (thesis Figs.
-        5.5/5.6/5.13), for each configuration in ``cfg`` (k_L in cfg is ignored).
+        """The search before issue 12, kept to show what it misses (tests): smallest k_L in
+        [k_min, k_max] at which the loop is unstable, from a log scan and one bisection.
+
+        It is not complete: a window of instability between two scan points is not seen
+        (tests/test_stability.py shows one).  Use :meth:`critical_stiffness`.
 
         Bracketing: the verdict is evaluated on ``scan`` log-spaced stiffnesses; the first
         unstable scan point and the stable one before it bracket the boundary, which is
@@ -508,8 +601,8 @@ class Engine:
         when already k_min is unstable.  ``changes`` counts verdict changes along the scan
         (> 1: stability is not monotonic in k_L there).
         """
-        if mode not in ("continuous", "sampled"):
-            raise StabilityError(f"mode must be 'continuous' or 'sampled', not {mode!r}")
+        if mode not in MODES:
+            raise StabilityError(f"mode must be one of {MODES}, not {mode!r}")
         if not (0 < k_min < k_max) or scan < 2 or tol <= 0:
             raise StabilityError("k_L search needs 0 < k_min < k_max, scan >= 2, tol > 0")
         base = {k: v for k, v in cfg.items() if k != "k_L"}
@@ -544,3 +637,360 @@ class Engine:
 @cache
 def _default_plant() -> PlantLinearisation:
     return PlantLinearisation()
+
+
+# ---------------------------------------------------------------------------------------
+# every stability change in k_L
+#
+# Stability can change with k_L only where an eigenvalue of the closed loop crosses the
+# stability boundary.  On each segment of [k_min, k_max] where the gain schedule is not
+# clamped (or clamped throughout), the loop matrix is an analytic function of k_L, and so are
+# the coefficients a_0..a_n of its characteristic polynomial p(s; k).
+#
+# * continuous: A(k) = [plant + arm (affine in k: Eq. 4.3's k_L terms, the rigid arm row)]
+#   + [the GS-LQR row of the motor, polynomial in k (the Appendix B monomials in y = k_L) plus
+#   F's K4 n x / k term].  A(k) is therefore not affine in k (it is affine only where the
+#   schedule is clamped), but k a_j(k) is a polynomial of degree <= max_y_power + 2 (the
+#   determinant-type coefficients are linear in the motor row; the rows of omega_p and
+#   omega_ref are affine with proportional k parts).  The coefficients are interpolated
+#   exactly at Chebyshev points (an extra two points check the degree bound).  A real
+#   eigenvalue crosses 0 only where a_0(k) = 0; a pair crosses the imaginary axis only where
+#   lambda_i + lambda_j = 0, i.e. where det(2 A (.) I) = 0 (bialternate sum), which by Orlando's
+#   formula is (up to sign and a power of a_n) the Hurwitz determinant Delta_{n-1}(k).  Both are
+#   polynomials in k of known degree: all their real roots on the segment are the eigenvalues
+#   of their Chebyshev colleague matrices.  This is the guardian-map argument (Saydy, Tits and
+#   Abed 1990) with an exact polynomial guardian: no crossing can lie elsewhere.
+# * zoh / sampled: the transition matrix contains expm(A(k) ts), so the coefficients are
+#   analytic but not polynomial.  They are interpolated at 17, 33 or 65 Chebyshev points until
+#   the Chebyshev tail is below 1e-10 of the largest coefficient (geometric decay of an analytic
+#   function's Chebyshev coefficients, Trefethen ATAP ch. 8: the interpolant then equals the
+#   true coefficients to that accuracy everywhere on the segment).  The Schur-Cohn test
+#   (all reflection coefficients |gamma_m| < 1) on the interpolant is evaluated on a dense grid
+#   of the segment, every change of its verdict is bisected on the interpolant.
+#
+# Every candidate crossing splits the range; the verdict of each sub-interval is then taken
+# from the eigenvalues of the true loop matrix at its midpoint (so a spurious candidate only
+# costs an evaluation), and the crossings are where adjacent sub-interval verdicts differ.
+
+_DENSE = 256          # Schur-Cohn grid points per segment (sampled modes)
+_SAMPLED_FITS = (17, 33, 65)
+_TAIL_TOL = 1e-10
+
+
+def _cheb_nodes(n: int) -> np.ndarray:
+    """Chebyshev points of the first kind on [-1, 1], ascending."""
+    return np.cos(np.pi * (np.arange(n) + 0.5) / n)[::-1].copy()
+
+
+@cache
+def _cheb_fit(n: int) -> np.ndarray:
+    """Matrix taking values at the n first-kind points to Chebyshev coefficients."""
+    return np.linalg.inv(np.polynomial.chebyshev.chebvander(_cheb_nodes(n), n - 1))
+
+
+def charpoly(ev: np.ndarray) -> np.ndarray:
+    """Real coefficients a_0..a_n (ascending) of prod (s - lambda_i) for eigenvalues (N, n)."""
+    N, n = ev.shape
+    c = np.zeros((N, n + 1), dtype=complex)
+    c[:, 0] = 1.0
+    for i in range(n):
+        new = np.zeros_like(c)
+        new[:, 1:] = c[:, :-1]
+        new -= ev[:, i:i + 1] * c
+        c = new
+    return c.real
+
+
+def hurwitz_det(a: np.ndarray) -> np.ndarray:
+    """Hurwitz determinant Delta_{n-1} of the polynomials with ascending coefficients
+    a (..., n+1): zero exactly where two roots add up to zero (Orlando's formula,
+    Delta_{n-1} = (-1)^{n(n-1)/2} a_n^{n-1} prod_{i<j} (lambda_i + lambda_j))."""
+    n = a.shape[-1] - 1
+    i = np.arange(1, n)[:, None]
+    j = np.arange(1, n)[None, :]
+    idx = n - 2 * j + i                        # H_ij = a_{n - 2j + i} (1-based)
+    valid = (idx >= 0) & (idx <= n)
+    H = np.where(valid, a[..., np.clip(idx, 0, n)], 0.0)
+    return np.linalg.det(H)
+
+
+def schur_stable(a: np.ndarray) -> np.ndarray:
+    """Schur-Cohn test: all roots of the real polynomials a (..., n+1) (ascending) strictly
+    inside the unit circle <=> every reflection coefficient gamma_m = a_0 / a_m of the
+    reduction p_{m-1}(z) = (a_m p_m(z) - a_0 z^m p_m(1/z)) / z has |gamma_m| < 1."""
+    a = np.array(a, dtype=float)
+    ok = np.ones(a.shape[:-1], dtype=bool)
+    for m in range(a.shape[-1] - 1, 0, -1):
+        a0, am = a[..., 0], a[..., m]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ok &= np.abs(a0) < np.abs(am)
+        d = am[..., None] * a[..., 1:m + 1] - a0[..., None] * a[..., m - 1::-1][..., :m]
+        scale = np.abs(d).max(axis=-1, keepdims=True)
+        a = d / np.where(scale > 0, scale, 1.0)
+    return ok
+
+
+def _colleague_base(d: int) -> tuple[np.ndarray, np.ndarray]:
+    mat = np.zeros((d, d))
+    off = np.full(d - 1, 0.5)
+    off[0] = np.sqrt(0.5)
+    mat[np.arange(1, d), np.arange(d - 1)] = off
+    mat[np.arange(d - 1), np.arange(1, d)] = off
+    scl = np.array([1.0] + [np.sqrt(0.5)] * (d - 1))
+    return mat, scl
+
+
+def cheb_real_roots(c: np.ndarray, imag_tol: float = 1e-4) -> np.ndarray:
+    """Real roots in [-1, 1] of the Chebyshev series c (N, d+1) (NaN-padded, (N, d)), from
+    the eigenvalues of the colleague matrix (the batched numpy.polynomial.chebyshev.chebroots);
+    nearly real roots (|Im| <= imag_tol (1 + |Re|), e.g. a double root split by rounding) count
+    as real."""
+    N, m = c.shape
+    out = np.full((N, max(m - 1, 1)), np.nan)
+    scale = np.abs(c).max(axis=1, keepdims=True)
+    cn = c / np.where(scale > 0, scale, 1.0)
+    big = np.abs(cn) > 1e-13
+    deg = np.where(big.any(axis=1), m - 1 - np.argmax(big[:, ::-1], axis=1), 0)
+    for d in np.unique(deg):
+        if d < 1:
+            continue
+        sel = np.flatnonzero(deg == d)
+        cc = cn[sel, :d + 1]
+        if d == 1:
+            r = (-cc[:, 0] / cc[:, 1])[:, None].astype(complex)
+        else:
+            base, scl = _colleague_base(d)
+            mat = np.repeat(base[None], len(sel), axis=0)
+            mat[:, :, -1] -= (cc[:, :-1] / cc[:, -1:]) * (scl / scl[-1]) * 0.5
+            r = np.linalg.eigvals(mat)
+        keep = ((np.abs(r.imag) <= imag_tol * (1.0 + np.abs(r.real)))
+                & (r.real >= -1.0 - 1e-9) & (r.real <= 1.0 + 1e-9))
+        out[sel, :d] = np.where(keep, np.clip(r.real, -1.0, 1.0), np.nan)
+    return out
+
+
+def _segments(eng: Engine, k_min: float, k_max: float) -> list[tuple[float, float, bool]]:
+    """[k_min, k_max] split where the gain schedule starts/stops clamping (the gain set's own
+    y domain, read from its file); the flag says whether the schedule is polynomial there."""
+    g = eng.gains
+    cuts = sorted({k_min, k_max, *(v for v in (g.y_min, g.y_max) if k_min < v < k_max)})
+    return [(a, b, bool(g.y_min <= 0.5 * (a + b) <= g.y_max))
+            for a, b in itertools.pairwise(cuts)]
+
+
+def _max_y_power(eng: Engine) -> int:
+    return max((py for g in eng.gains.gains for _, py in g.terms), default=0)
+
+
+def _charpoly_at(eng: Engine, p0: dict[str, np.ndarray], k: np.ndarray, mode: str
+                 ) -> np.ndarray:
+    """Characteristic-polynomial coefficients (N, len(k), n+1) of the mode's loop at the
+    stiffnesses k (same for every configuration of p0)."""
+    n, m = len(p0["k_L"]), len(k)
+    rep = {key: np.repeat(v, m) for key, v in p0.items()}
+    rep["k_L"] = np.tile(k, n)
+    ev = np.linalg.eigvals(eng.matrix(rep, mode))
+    return charpoly(ev).reshape(n, m, -1)
+
+
+def _continuous_candidates(eng: Engine, p0: dict[str, np.ndarray], a: float, b: float,
+                           polynomial: bool) -> np.ndarray:
+    """All k in [a, b] where a_0(k) = 0 or Delta_{n-1}(k) = 0 (module comment), (N, R)."""
+    n_cfg = len(p0["k_L"])
+    deg = _max_y_power(eng) + 2 if polynomial else 3
+    out = []
+    todo = np.arange(n_cfg)
+    for _attempt in range(3):
+        n_fit = deg + 3
+        t = _cheb_nodes(n_fit)
+        k = a + 0.5 * (t + 1.0) * (b - a)
+        sub = {key: v[todo] for key, v in p0.items()}
+        cp = _charpoly_at(eng, sub, k, "continuous") * k[None, :, None]   # k a_j(k)
+        coef = np.einsum("nps,qp->nqs", cp, _cheb_fit(n_fit))
+        tail = np.abs(coef[:, deg + 1:, :]).max(axis=(1, 2))
+        ok = tail <= 1e-8 * np.abs(coef).max(axis=(1, 2))
+        if _attempt == 2:
+            ok[:] = True
+        if ok.any():
+            c = coef[ok, :deg + 1, :]
+            # balance the polynomial (s = sigma mu) so that the Hurwitz matrix is well scaled;
+            # the zero set of Delta_{n-1} does not change
+            mid = np.polynomial.chebyshev.chebval(0.0, np.moveaxis(c, 1, 0))  # (n_ok, n+1)
+            nst = c.shape[2] - 1
+            sigma = (np.abs(mid[:, 0]) / np.abs(mid[:, -1])) ** (1.0 / nst)
+            sigma = np.where(np.isfinite(sigma) & (sigma > 0), sigma, 1.0)
+            c = c * sigma[:, None, None] ** np.arange(nst + 1)[None, None, :]
+            # the guardians are polynomials on the whole segment; they are interpolated on
+            # geometric pieces (ratio <= 3) so that their dynamic range (Delta grows like
+            # k^9 here) stays within what double precision resolves
+            m = (nst - 1) * deg + 3
+            nodes = _cheb_nodes(m)
+            edges = np.geomspace(a, b, max(1, int(np.ceil(np.log(b / a) / np.log(5.0)))) + 1)
+            roots = []
+            for pa, pb in itertools.pairwise(edges):
+                ta, tb = (2.0 * (pa - a) / (b - a) - 1.0), (2.0 * (pb - a) / (b - a) - 1.0)
+                for g_nodes, is_a0 in ((_cheb_nodes(deg + 1), True), (nodes, False)):
+                    tm = ta + 0.5 * (g_nodes + 1.0) * (tb - ta)
+                    vals = np.einsum("qd,nds->nqs",
+                                     np.polynomial.chebyshev.chebvander(tm, deg), c)
+                    g = vals[:, :, 0] if is_a0 else hurwitz_det(vals)   # a_0; Delta_{n-1}
+                    rt = cheb_real_roots(g @ _cheb_fit(len(g_nodes)).T)
+                    roots.append(pa + 0.5 * (rt + 1.0) * (pb - pa))
+            out.append((todo[ok], np.concatenate(roots, axis=1)))
+        todo = todo[~ok]
+        if not len(todo):
+            break
+        deg += 4
+    width = max(r.shape[1] for _, r in out)
+    res = np.full((n_cfg, width), np.nan)
+    for idx, r in out:
+        res[idx, :r.shape[1]] = r
+    return res
+
+
+def _sampled_candidates(eng: Engine, p0: dict[str, np.ndarray], a: float, b: float,
+                        mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """k in [a, b] where the Schur-Cohn verdict of the certified interpolant of the
+    characteristic polynomial changes (module comment), (N, R); and the unresolved flags."""
+    n_cfg = len(p0["k_L"])
+    coefs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    unresolved = np.zeros(n_cfg, dtype=bool)
+    todo = np.arange(n_cfg)
+    for n_fit in _SAMPLED_FITS:
+        t = _cheb_nodes(n_fit)
+        k = a + 0.5 * (t + 1.0) * (b - a)
+        sub = {key: v[todo] for key, v in p0.items()}
+        coef = np.einsum("nps,qp->nqs", _charpoly_at(eng, sub, k, mode), _cheb_fit(n_fit))
+        scale = np.abs(coef).max(axis=(1, 2))          # the polynomial's size on the segment
+        tail = np.abs(coef[:, -2:, :]).max(axis=(1, 2)) / np.where(scale > 0, scale, 1.0)
+        ok = tail <= _TAIL_TOL
+        if n_fit == _SAMPLED_FITS[-1]:
+            unresolved[todo[~ok]] = True
+            ok[:] = True
+        coefs[n_fit] = (todo[ok], coef[ok])
+        todo = todo[~ok]
+        if not len(todo):
+            break
+    td = np.linspace(-1.0, 1.0, _DENSE + 1)
+    res = np.full((n_cfg, 8), np.nan)
+    for idx, coef in coefs.values():
+        if not len(idx):
+            continue
+
+        def verdict(tt: np.ndarray, rows: np.ndarray, _c: np.ndarray = coef) -> np.ndarray:
+            """Schur-Cohn verdict of the interpolant at tt (rows, pts)."""
+            Tv = np.polynomial.chebyshev.chebvander(tt, _c.shape[1] - 1)  # (rows, pts, d+1)
+            vals = np.einsum("rpd,rds->rps", Tv, _c[rows])
+            return schur_stable(vals)
+
+        rows = np.arange(len(idx))
+        st = verdict(np.broadcast_to(td, (len(idx), len(td))), rows)
+        ch_r, ch_i = np.nonzero(st[:, 1:] != st[:, :-1])
+        if not len(ch_r):
+            continue
+        lo, hi = td[ch_i].copy(), td[ch_i + 1].copy()
+        s_lo = st[ch_r, ch_i]
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            s = verdict(mid[:, None], ch_r)[:, 0]
+            same = s == s_lo
+            lo = np.where(same, mid, lo)
+            hi = np.where(same, hi, mid)
+        roots = a + 0.5 * (0.5 * (lo + hi) + 1.0) * (b - a)
+        cfg_idx = idx[ch_r]
+        counts = np.bincount(cfg_idx, minlength=n_cfg)
+        if counts.max() > res.shape[1]:
+            res = np.concatenate([res, np.full((n_cfg, counts.max() - res.shape[1]), np.nan)],
+                                 axis=1)
+        order = np.argsort(cfg_idx, kind="stable")
+        cfg_sorted = cfg_idx[order]
+        first = np.searchsorted(cfg_sorted, cfg_sorted)
+        slot = np.arange(len(cfg_sorted)) - first
+        res[cfg_sorted, slot] = roots[order]
+    return res, unresolved
+
+
+def stability_intervals(eng: Engine, cfg: Mapping[str, Any], mode: str, k_min: float = 1.0,
+                        k_max: float = 39.0, tol: float = 1e-9) -> dict[str, Any]:
+    """Every k_L in [k_min, k_max] where the verdict of ``mode`` changes, and the stable
+    intervals, for each configuration of ``cfg`` (k_L in cfg is ignored); see the comment
+    above :data:`_DENSE` for why no crossing is missed (continuous: exact polynomial guardians;
+    zoh/sampled: certified interpolants, Schur-Cohn on a dense grid)."""
+    if mode not in MODES:
+        raise StabilityError(f"mode must be one of {MODES}, not {mode!r}")
+    if not (0 < k_min < k_max):
+        raise StabilityError("k_L search needs 0 < k_min < k_max")
+    base = {k: v for k, v in cfg.items() if k != "k_L"}
+    p0 = _arrays({**base, "k_L": 1.0})
+    n = len(p0["k_L"])
+    segs = _segments(eng, k_min, k_max)
+    cands = [np.array([[s[0] for s in segs] + [k_max]] * n)]
+    unresolved = np.zeros(n, dtype=bool)
+    with threadpool_limits(limits=1):
+        for a, b, poly in segs:
+            if mode == "continuous":
+                cands.append(_continuous_candidates(eng, p0, a, b, poly))
+            else:
+                r, u = _sampled_candidates(eng, p0, a, b, mode)
+                cands.append(r)
+                unresolved |= u
+        pts = np.sort(np.concatenate(cands, axis=1), axis=1)    # NaN last
+        lo, hi = pts[:, :-1], pts[:, 1:]
+        valid = np.isfinite(lo) & np.isfinite(hi) & (hi - lo > tol * np.maximum(1.0, hi))
+        r_idx, c_idx = np.nonzero(valid)
+        mid = 0.5 * (lo[r_idx, c_idx] + hi[r_idx, c_idx])
+        sub = {key: v[r_idx] for key, v in p0.items()}
+        sub["k_L"] = mid
+        st = eng.stable(sub, mode) if len(mid) else np.zeros(0, dtype=bool)
+        # each verdict change lies between two adjacent midpoints with one candidate between
+        # them: bisect it on the true verdict (locates it to tol, whatever the candidate's
+        # accuracy)
+        same_cfg = r_idx[1:] == r_idx[:-1]
+        chg = np.flatnonzero(same_cfg & (st[1:] != st[:-1]))
+        b_lo, b_hi = mid[chg].copy(), mid[chg + 1].copy()
+        s_lo = st[chg]
+        sub_c = {key: v[r_idx[chg]] for key, v in p0.items()}
+        while len(chg) and np.max(b_hi - b_lo) > tol * max(1.0, k_max):
+            m_ = 0.5 * (b_lo + b_hi)
+            s_ = eng.stable({**sub_c, "k_L": m_}, mode) == s_lo
+            b_lo = np.where(s_, m_, b_lo)
+            b_hi = np.where(s_, b_hi, m_)
+    refined = dict(zip(chg.tolist(), (0.5 * (b_lo + b_hi)).tolist()))
+    k_crit = np.full(n, k_max)
+    stable_all = np.zeros(n, dtype=bool)
+    unstable_all = np.zeros(n, dtype=bool)
+    changes = np.zeros(n, dtype=int)
+    crossings: list[list[float]] = [[] for _ in range(n)]
+    intervals: list[list[list[float]]] = [[] for _ in range(n)]
+    bounds = np.searchsorted(r_idx, np.arange(n + 1))
+    for i in range(n):
+        s0, s1 = bounds[i], bounds[i + 1]
+        verdicts = st[s0:s1]
+        los, his = lo[i, c_idx[s0:s1]].copy(), hi[i, c_idx[s0:s1]].copy()
+        for j in range(s1 - s0 - 1):
+            if s0 + j in refined:   # move the shared bound to the located crossing
+                his[j] = los[j + 1] = refined[s0 + j]
+        cur: list[float] | None = None
+        for v, a, b in zip(verdicts, los, his):
+            if v:
+                if cur is None:
+                    cur = [float(a), float(b)]
+                else:
+                    cur[1] = float(b)
+            else:
+                if cur is not None:
+                    intervals[i].append(cur)
+                    cur = None
+        if cur is not None:
+            intervals[i].append(cur)
+        ch = np.flatnonzero(verdicts[1:] != verdicts[:-1])
+        crossings[i] = [float(his[j]) for j in ch]
+        changes[i] = len(ch)
+        unst = np.flatnonzero(~verdicts)
+        stable_all[i] = not len(unst)
+        unstable_all[i] = len(unst) == len(verdicts)
+        if len(unst):
+            k_crit[i] = float(los[unst[0]])
+    return {"k_crit": k_crit, "stable_all": stable_all, "unstable_all": unstable_all,
+            "changes": changes, "crossings": crossings, "stable_intervals": intervals,
+            "unresolved": unresolved}

@@ -25,6 +25,13 @@ thesis' equations themselves give.  Everything here is written from the thesis t
   left-hand side (``(I + m_h B e_1^T) X' = (A - B (b_h e_1^T + k_h' e_2^T)) X``), which has the
   same poles as closing ``Y_s(s) = C (sI - A)^-1 B`` with ``Z_h(s) = m_h s^2 + b_h s + k_h'``.
 
+beta (Eqs. 3.12/3.13): every reading divides by default, beta = 1/(eta n^2) with eta = eta_wg
+(the plant FMU's default since issue 12: the convention under which Eq. 3.13 gives Table 3.4's
+J_tot); ``convention="multiply"`` with ``efficiency="eta_g"`` is the reading before (beta =
+eta_g/n^2, Appendix C's line), kept as the variant ``printed+multiplying_eta_g``.  The firmware's
+feed-forward keeps Appendix C's eta_g/n^2 (``feedforward_beta="controller"``, the physical
+reading); the literal print uses one beta in the plant rows and in F.
+
 Where the print is ambiguous or differs from the physics (Eq. 4.3), a :class:`Variant` flag
 selects the reading; :data:`PRINTED` is the literal print, :data:`PHYSICAL` is Eq. 4.3's plant
 with the FMU's conventions (which must give what :mod:`orchestrator.stability` gives in
@@ -50,6 +57,7 @@ from orchestrator.stability import (
     Engine,
     StabilityError,
     _arrays,
+    controller_defaults,
     eval_gains,
     gainset,
 )
@@ -76,8 +84,18 @@ class Variant:
     # human_payload row 5: "printed" k (tau_pay + k_h)/M_a on theta_p (Eq. 5.14) or "eq511"
     # k tau_pay / M_a (Eq. 5.11 linearised, as admittance.h computes it)
     modified_row: str = "printed"
-    # beta = eta / n^2 with eta = eta_g (Appendix C, default) or eta_wg eta_mg (Table 3.4)
-    efficiency: str = "eta_g"
+    # eta of beta: "eta_wg" (Table 3.4 worm gear, default: with the dividing convention it
+    # reproduces Table 3.4's J_tot from Eq. 3.13, fmus/models/README.md "Efficiency"),
+    # "eta_table" (eta_wg eta_mg, Table 3.4) or "eta_g" (Appendix C's 0.65)
+    efficiency: str = "eta_wg"
+    # how beta uses eta (Eqs. 3.12/3.13): "divide" beta = 1/(eta n^2) (default, the plant FMU's
+    # efficiency_convention 1) or "multiply" beta = eta/n^2 (Appendix C's code line; with
+    # eta_g the reading before issue 12)
+    convention: str = "divide"
+    # beta inside F (Eq. 4.13 / Appendix C F_pre): "model" the same beta as the plant rows (the
+    # literal print: one symbol) or "controller" eta_g/n^2 (the Appendix C constant the
+    # firmware's feed-forward uses)
+    feedforward_beta: str = "model"
     # feed-forward F: "eq413" as printed, K2 + K4 (G_p/k_L + n) + n beta G_p / k_t, or
     # "appendix_c" K2 + K4 n (G_p/k_L + 1) + n beta G_p / k_t (what Eq. 4.9 gives, and the code)
     feedforward: str = "eq413"
@@ -87,7 +105,10 @@ class Variant:
 
 PRINTED = Variant("printed")
 PHYSICAL = Variant("physical", motor_coupling="eq43", link_gravity="eq43", payload_inertia=True,
-                   modified_row="eq511", feedforward="appendix_c")
+                   modified_row="eq511", feedforward="appendix_c", feedforward_beta="controller")
+# the reading before issue 12: beta = eta_g / n^2 everywhere
+PRINTED_MULTIPLYING = Variant("printed+multiplying_eta_g", efficiency="eta_g",
+                              convention="multiply")
 
 
 def variants() -> list[Variant]:
@@ -99,6 +120,7 @@ def variants() -> list[Variant]:
         replace(PRINTED, name="printed+arm_gravity", link_gravity="eq43"),
         replace(PRINTED, name="printed+schedule_at_payload_torque", schedule_x="payload"),
         replace(PRINTED, name="printed+eta_table_3_4", efficiency="eta_table"),
+        PRINTED_MULTIPLYING,
         replace(PRINTED, name="printed+appendix_c_feedforward", feedforward="appendix_c"),
         PHYSICAL,
     ]
@@ -111,6 +133,28 @@ def table_3_4() -> PlantParameters:
     return plant_parameters()
 
 
+@cache
+def efficiencies() -> dict[str, float]:
+    """eta_wg, eta_mg, eta_g from the plant manifest defaults (Table 3.4, Appendix C)."""
+    from codegen.gain_design import PLANT_MANIFEST
+    from codegen.manifest import load_manifest
+
+    m = load_manifest(PLANT_MANIFEST)
+    return {n: float(m.variable(n).start) for n in ("eta_wg", "eta_mg", "eta_g")}
+
+
+def beta_of(v: Variant, n: float) -> float:
+    """beta of Eqs. 3.12/3.13 in the reading ``v``."""
+    e = efficiencies()
+    eta = {"eta_wg": e["eta_wg"], "eta_table": e["eta_wg"] * e["eta_mg"],
+           "eta_g": e["eta_g"]}[v.efficiency]
+    if v.convention == "divide":
+        return 1.0 / (eta * n**2)
+    if v.convention == "multiply":
+        return eta / n**2
+    raise StabilityError(f"unknown efficiency convention {v.convention!r}")
+
+
 def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
                 gainset_id: int = 1) -> np.ndarray:
     """(N, 6, 6) closed-loop matrix of Eq. 5.3 / 5.14 coupled with the human (module
@@ -121,13 +165,17 @@ def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
     gs = gainset(gainset_id)
     n_cfg = len(p["k_L"])
     kL, M = p["k_L"], p["M"]
-    eta = t.eta_g if v.efficiency == "eta_g" else t.eta_table
-    beta = eta / t.n**2
+    beta = beta_of(v, t.n)
+    beta_ff = beta if v.feedforward_beta == "model" else efficiencies()["eta_g"] / t.n**2
     arm = t.m_p * t.l_p * t.g
     hand = scheme == "human_payload"
     M_exo = np.zeros_like(M) if hand else M
     tau_pay_exo = M_exo * t.g * t.l_M                       # payload torque on the link
-    x = tau_pay_exo + arm if v.schedule_x == "gravity" else tau_pay_exo
+    # hand payload (Eq. 5.15; lever: assumption hand_lever)
+    tau_hand = M * p["hand_lever"] * t.g if hand else 0.0 * M
+    # scheduling point: "gravity" = what Eq. 4.20's estimate converges to, the torque the VSM
+    # holds: link gravity + exo payload, + the hand payload of a rigidly attached arm
+    x = (tau_pay_exo + arm + tau_hand) if v.schedule_x == "gravity" else tau_pay_exo + tau_hand
     K = eval_gains(gs, x, kL)
     k_out = 1.0 if gs.output == "motor_torque" else t.k_t   # current gains -> torque by k_t
     xc = np.clip(x, gs.x_min, gs.x_max)
@@ -135,9 +183,9 @@ def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
     if gs.feedforward == "none":
         F = np.zeros(n_cfg)
     elif v.feedforward == "eq413":  # Eq. 4.13 as printed: K4 (G_p / k_L + n)
-        F = K[:, 1] + K[:, 3] * (xc / yc + t.n) + t.n * beta * xc / t.k_t
+        F = K[:, 1] + K[:, 3] * (xc / yc + t.n) + t.n * beta_ff * xc / t.k_t
     else:  # Appendix C F_pre = Eq. 4.11 re-derived from Eq. 4.9: K4 n (G_p / k_L + 1)
-        F = K[:, 1] + K[:, 3] * t.n * (xc / yc + 1.0) + t.n * beta * xc / t.k_t
+        F = K[:, 1] + K[:, 3] * t.n * (xc / yc + 1.0) + t.n * beta_ff * xc / t.k_t
     J = t.J_p + (M_exo * t.l_M**2 if v.payload_inertia else 0.0)
     if hand:
         grav = arm + 0.0 * M                                 # Eq. 5.14: m_p l_p g + k_L
@@ -145,9 +193,10 @@ def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
         grav = tau_pay_exo + (arm if v.link_gravity == "eq43" else 0.0)
     M_a, B_a, G_a = p["M_a"].copy(), p["B_a"].copy(), p["G_a"].copy()
     if scheme == "adaptive":  # Eqs. 5.7/5.8 with f = 1 - advantage (see stability.py)
+        c = controller_defaults()            # the clamps of the C code (admittance.h)
         f = 1.0 - p["advantage"]
-        M_a = np.clip(f * t.J_p, 0.001, 0.1)
-        G_a = np.clip(f * (tau_pay_exo + arm), 0.0, 10.0)
+        M_a = np.clip(f * J, c.M_a_min, c.M_a_max)   # J: the link inertia of this reading
+        G_a = np.clip(f * (tau_pay_exo + arm), c.G_a_min, c.G_a_max)
     if np.any(M_a <= 0):
         raise StabilityError("the admittance needs M_a > 0")
     jt = t.J_tot
@@ -168,8 +217,7 @@ def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
     A[:, 5, 4] = 1.0
     k_h = p["k_h"].copy()
     if hand:
-        tau_hand = M * p["hand_lever"] * t.g                 # Eq. 5.15 (lever: assumption)
-        k_h = k_h + tau_hand
+        k_h = k_h + tau_hand                                 # Eq. 5.15
         with np.errstate(divide="ignore", invalid="ignore"):
             k_mod = np.where(tau_hand > 0, p["advantage"] + G_a / np.where(tau_hand > 0,
                                                                           tau_hand, 1.0), 0.0)
@@ -200,10 +248,17 @@ class ThesisEngine(Engine):
         self.scheme = scheme
         self.variant = variant
         self.gainset_id = gainset_id
+        self.gains = gainset(gainset_id)
 
-    def margins(self, cfg: Mapping[str, Any], sampled: bool = False, continuous: bool = True
-                ) -> dict[str, np.ndarray]:
-        if sampled:
+    def matrix(self, p: dict[str, np.ndarray], mode: str,
+               parts: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        if mode != "continuous":
+            raise StabilityError("the thesis' method is continuous-time only")
+        return closed_loop(self.scheme, p, self.variant, self.gainset_id)
+
+    def margins(self, cfg: Mapping[str, Any], sampled: bool = False, continuous: bool = True,
+                zoh: bool = False) -> dict[str, np.ndarray]:
+        if sampled or zoh:
             raise StabilityError("the thesis' method is continuous-time only")
         p = _arrays(cfg)
         with threadpool_limits(limits=1):

@@ -27,9 +27,10 @@ from orchestrator.stability_grid import load_grid, run_grid
 from tests import control_lib as cl
 
 # Table 3.4 and Appendix C values, written here independently of the FMU and the C
-N, J_TOT, B_M, B_VSM, ETA = 270.0, 1.5702e-6, 1.86e-5, 0.012, 0.65
+N, J_TOT, B_M, B_VSM, ETA_WG, ETA_G = 270.0, 1.5702e-6, 1.86e-5, 0.012, 0.19, 0.65
 J_P, M_P, L_P, L_M, G, K_T = 0.0013, 0.07493, 0.2, 0.185, 9.82, 0.0281
-BETA = ETA / N**2
+BETA = 1.0 / (ETA_WG * N**2)   # the plant: Eq. 3.13 divides by eta_wg (Table 3.4's J_tot)
+BETA_C = ETA_G / N**2          # the controller's feed-forward constant (Appendix C)
 
 
 def eq_4_3(k: float, M: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -51,7 +52,7 @@ def thesis_gains(tau_pay: float, k: float) -> tuple[np.ndarray, float]:
     K = np.array(gs.evaluate(tau_pay, k))
     x = min(max(tau_pay, gs.x_min), gs.x_max)
     y = min(max(k, gs.y_min), gs.y_max)
-    F = K[1] + K[3] * N * (x / y + 1.0) + N * BETA * x / K_T  # Appendix C F_pre
+    F = K[1] + K[3] * N * (x / y + 1.0) + N * BETA_C * x / K_T  # Appendix C F_pre
     return K, F
 
 
@@ -62,15 +63,17 @@ def descriptor(cfg: dict, scheme: str) -> tuple[np.ndarray, np.ndarray]:
     M_exo = 0.0 if scheme == "human_payload" else M
     A4, b_i, b_tau = eq_4_3(k, M_exo)
     tau_pay = (M_exo * L_M + M_P * L_P) * G
-    K, F = thesis_gains(tau_pay, k)
+    tau_hand = M * 0.185 * G if scheme == "human_payload" else 0.0
+    # ideal payload estimate (Eq. 4.20 at equilibrium): the torque the VSM holds, with the
+    # hand load of the rigidly attached arm in the human-payload scheme
+    K, F = thesis_gains(tau_pay + tau_hand, k)
     M_a, B_a, G_a = cfg["M_a"], cfg["B_a"], cfg["G_a"]
     extra, k_h = 0.0, cfg["k_h"]
     if scheme == "adaptive":  # Eqs. 5.7-5.9 as admittance.h (f = 1 - advantage, clamped)
         f = 1.0 - cfg["advantage"]
-        M_a = min(max(f * J_P, 0.001), 0.1)
+        M_a = min(max(f * (J_P + M * L_M**2), 0.001), 0.1)   # J of the link with the payload
         G_a = min(max(f * tau_pay, 0.0), 10.0)
     if scheme == "human_payload":  # Eqs. 5.11/5.12 and 5.15
-        tau_hand = M * 0.185 * G
         k_h += tau_hand
         extra = cfg["advantage"] * tau_hand + G_a
     E = np.eye(7)
@@ -144,22 +147,111 @@ def _explicit(E: np.ndarray, A: np.ndarray) -> np.ndarray:
     return np.linalg.solve(E[:6, :6], Ar)
 
 
-def test_critical_stiffness_against_brute_force_scan() -> None:
-    eng = st.Engine("exo_payload")
-    rng = np.random.default_rng(3)
-    cfgs = random_configs(rng, 6)
+def _dense_crossings(eng, cfg: dict, mode: str, fine: np.ndarray) -> np.ndarray:
+    stable = eng.stable({**cfg, "k_L": fine}, mode)
+    ch = np.flatnonzero(stable[1:] != stable[:-1])
+    return 0.5 * (fine[ch] + fine[ch + 1])
+
+
+@pytest.mark.parametrize("scheme", st.SCHEMES)
+def test_every_crossing_against_a_dense_scan(scheme: str) -> None:
+    """All verdict changes in k_L (not only the first) equal those of a dense scan of the
+    eigenvalue verdict (3801 points, 0.01 N m/rad), for every mode."""
+    eng = st.Engine(scheme)
+    rng = np.random.default_rng(11 + st.SCHEMES.index(scheme))
+    cfgs = random_configs(rng, 12)
     batch = {k: np.array([c[k] for c in cfgs]) for k in cfgs[0] if k != "k_L"}
-    for mode in ("continuous", "sampled"):
-        res = eng.critical_stiffness(batch, mode, 1.0, 39.0, scan=12, tol=1e-3)
-        fine = np.arange(1.0, 39.0 + 1e-9, 0.01)
+    fine = np.linspace(1.0, 39.0, 3801)
+    seen_change = 0
+    for mode in st.MODES:
+        res = eng.critical_stiffness(batch, mode, 1.0, 39.0)
         for i in range(len(cfgs)):
             cfg = {k: v[i] for k, v in batch.items()}
-            stable = eng.stable({**cfg, "k_L": fine}, mode)
-            brute = fine[np.argmax(~stable)] if (~stable).any() else 39.0
-            if np.count_nonzero(stable[1:] != stable[:-1]) <= 1:
-                assert res["k_crit"][i] == pytest.approx(brute, abs=0.011), (mode, cfg)
-            else:  # non-monotonic in k_L: the scan may see a later boundary
-                assert res["changes"][i] >= 0
+            want = _dense_crossings(eng, cfg, mode, fine)
+            got = np.array(res["crossings"][i])
+            assert len(got) == len(want), (mode, cfg, got, want)
+            np.testing.assert_allclose(got, want, atol=0.006)
+            seen_change += len(want) > 0
+            if len(want) and eng.stable({**cfg, "k_L": 1.0}, mode)[0]:
+                assert res["k_crit"][i] == pytest.approx(want[0], abs=0.006)
+        assert not res["unresolved"].any()
+    assert seen_change > 0
+
+
+class _Synthetic:
+    """A loop whose stability changes only in a narrow window: eigenvalues
+    sigma(k) +- i w with sigma(k) = -1 + 25 (k - 20.0)(20.6 - k) (continuous), and |z| =
+    exp(sigma ts) (sampled): unstable exactly for k in (20.0 + d, 20.6 - d), d = 0.0198."""
+
+    def __init__(self) -> None:
+        from types import SimpleNamespace
+
+        self.gains = SimpleNamespace(y_min=1.596, y_max=39.0,
+                                     gains=[SimpleNamespace(terms=[(0, 2)])])
+
+    @staticmethod
+    def sigma(k: np.ndarray) -> np.ndarray:
+        return -1.0 + 25.0 * (k - 20.0) * (20.6 - k)
+
+    def matrix(self, p: dict, mode: str) -> np.ndarray:
+        k = np.asarray(p["k_L"], float)
+        w = 3.0
+        if mode == "continuous":
+            A = np.zeros((len(k), 2, 2))
+            A[:, 0, 0] = A[:, 1, 1] = self.sigma(k)
+            A[:, 0, 1], A[:, 1, 0] = w, -w
+            return A
+        ts = 1e-3
+        r = np.exp(self.sigma(k) * ts)
+        A = np.zeros((len(k), 2, 2))
+        A[:, 0, 0] = A[:, 1, 1] = r * np.cos(w * ts)
+        A[:, 0, 1], A[:, 1, 0] = r * np.sin(w * ts), -r * np.sin(w * ts)
+        return A
+
+    def stable(self, cfg: dict, mode: str) -> np.ndarray:
+        ev = np.linalg.eigvals(self.matrix(cfg, mode))
+        return ev.real.max(axis=1) < 0 if mode == "continuous" else np.abs(ev).max(axis=1) < 1
+
+
+@pytest.mark.parametrize("mode", ["continuous", "sampled"])
+def test_narrow_window_the_old_scan_misses(mode: str) -> None:
+    """The window (20.02, 20.58) lies between two points of the old 16-point log scan (18.8,
+    24.0): the old search reports 'stable up to 39', the new one finds both crossings."""
+    syn = _Synthetic()
+    d = 0.5 * (0.6 - np.sqrt(0.36 - 4.0 / 25.0))
+    old = st.Engine.critical_stiffness_scan(syn, {"M": np.zeros(1)}, mode, 1.0, 39.0, 16, 0.01)
+    assert old["k_crit"][0] == 39.0 and old["stable_all"][0]          # the old method fails
+    new = st.stability_intervals(syn, {"M": np.zeros(1)}, mode, 1.0, 39.0)
+    np.testing.assert_allclose(new["crossings"][0], [20.0 + d, 20.6 - d], atol=1e-6)
+    assert new["k_crit"][0] == pytest.approx(20.0 + d, abs=1e-6)
+    assert new["changes"][0] == 2 and not new["stable_all"][0]
+    iv = new["stable_intervals"][0]
+    assert iv[0][0] == 1.0 and iv[0][1] == pytest.approx(20.0 + d, abs=1e-6)
+    assert iv[1][0] == pytest.approx(20.6 - d, abs=1e-6) and iv[1][1] == 39.0
+
+
+def test_guardians_against_their_definitions() -> None:
+    """Orlando: Delta_{n-1} = (-1)^{n(n-1)/2} prod_{i<j} (l_i + l_j) (monic); Schur-Cohn
+    verdict = all |roots| < 1 (numpy roots); colleague roots = numpy chebroots."""
+    rng = np.random.default_rng(2)
+    lam = rng.normal(size=(50, 6)) + 1j * 0.0
+    lam[:, :2] = (rng.normal(size=(50, 1)) + 1j * rng.normal(size=(50, 1))) * [1, 1]
+    lam[:, 1] = lam[:, 0].conj()
+    a = st.charpoly(lam)
+    iu = np.triu_indices(6, 1)
+    want = (-1) ** (6 * 5 // 2) * np.prod(lam[:, iu[0]] + lam[:, iu[1]], axis=1).real
+    np.testing.assert_allclose(st.hurwitz_det(a), want, rtol=1e-8)
+    z = rng.uniform(0.2, 1.3, size=(200, 5)) * np.exp(1j * rng.uniform(0, np.pi, (200, 5)))
+    zz = np.concatenate([z[:, :2], z[:, :2].conj(), rng.uniform(-1.2, 1.2, (200, 1))], axis=1)
+    stable = np.abs(zz).max(axis=1) < 1
+    assert 0 < stable.sum() < len(stable)
+    np.testing.assert_array_equal(st.schur_stable(st.charpoly(zz)), stable)
+    c = rng.normal(size=(20, 9))
+    got = st.cheb_real_roots(c)
+    for row, g in zip(c, got):
+        r = np.polynomial.chebyshev.chebroots(row)
+        want_r = np.sort(r[(np.abs(r.imag) < 1e-9) & (np.abs(r.real) <= 1)].real)
+        np.testing.assert_allclose(np.sort(g[np.isfinite(g)]), want_r, atol=1e-9)
 
 
 def _c_params(cfg: dict, scheme: str, tau_pay: float) -> cl.ExoParams:
@@ -187,7 +279,8 @@ def test_controller_step_equals_the_c_code() -> None:
            "k_L": 7.0, "advantage": 0.3, "hand_lever": 0.185}
     p = st._arrays(cfg)
     q = eng._parts(p)
-    tau_pay = float(eng.plant.tau_pay(0.0))
+    # scheduling point: link gravity + the hand load (Eq. 4.20's ideal estimate)
+    tau_pay = float(eng.plant.tau_pay(0.0)) + cfg["M"] * 0.185 * G
     exo = cl.Exo(_c_params(cfg, "human_payload", tau_pay))
     rng = np.random.default_rng(1)
     na, nm = eng.controller_dims()
@@ -215,7 +308,9 @@ def test_sampled_verdict_against_c_controller_on_discretised_plant(scheme: str) 
              {"m_h": 0.05, "b_h": 1.0, "k_h": 5.0, "M_a": 0.05, "B_a": 3.0, "G_a": 1.0,
               "M": 5.0, "k_L": 30.0, "advantage": 0.3},
              {"m_h": 0.01, "b_h": 0.1, "k_h": 1.0, "M_a": 0.001, "B_a": 0.1, "G_a": 0.0,
-              "M": 2.0, "k_L": 3.0, "advantage": 0.9}]
+              "M": 2.0, "k_L": 3.0, "advantage": 0.9},
+             {"m_h": 0.05, "b_h": 1.0, "k_h": 5.0, "M_a": 0.01, "B_a": 2.0, "G_a": 0.0,
+              "M": 2.0, "k_L": 2.0, "advantage": 0.3}]
     seen = set()
     for cfg in cases:
         zmax = float(eng.margins({**cfg, "hand_lever": 0.185}, continuous=False)["max_abs_z"][0])
@@ -229,6 +324,8 @@ def test_sampled_verdict_against_c_controller_on_discretised_plant(scheme: str) 
         Ap = A4 + np.outer(b_tau, tau_row)
         Phi, Gam, *_ = scipy.signal.cont2discrete((Ap, b_i[:, None], np.eye(4), 0), ts, "zoh")
         tau_pay = (M_exo * L_M + M_P * L_P) * G
+        if scheme == "human_payload":
+            tau_pay += cfg["M"] * 0.185 * G
         exo = cl.Exo(_c_params(cfg, scheme, tau_pay))
         x = np.zeros(4)
         steps = 6000

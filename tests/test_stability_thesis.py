@@ -11,9 +11,11 @@ from orchestrator import stability as st
 from orchestrator import stability_thesis as th
 
 # Table 3.4 / Appendix C values, typed here independently of the manifest
-N, J_TOT, B_M, B_VSM, ETA = 270.0, 1.5702e-6, 1.86e-5, 0.012, 0.65
+N, J_TOT, B_M, B_VSM, ETA_WG, ETA_G = 270.0, 1.5702e-6, 1.86e-5, 0.012, 0.19, 0.65
 J_P, M_P, L_P, L_M, G, K_T = 0.0013, 0.07493, 0.2, 0.185, 9.82, 0.0281
-BETA = ETA / N**2
+BETA = 1.0 / (ETA_WG * N**2)   # default reading: Eq. 3.13 divides (Table 3.4's J_tot)
+BETA_OLD = ETA_G / N**2        # the reading before issue 12 (Appendix C's line)
+BETA_C = ETA_G / N**2          # the firmware's feed-forward constant
 
 
 def _gains(x: float, k: float) -> np.ndarray:
@@ -21,11 +23,14 @@ def _gains(x: float, k: float) -> np.ndarray:
     return np.array(gs.evaluate(x, k))
 
 
-def test_printed_matrix_is_eq_5_3_term_by_term() -> None:
+@pytest.mark.parametrize("variant,beta", [(th.PRINTED, BETA), (th.PRINTED_MULTIPLYING, BETA_OLD)])
+def test_printed_matrix_is_eq_5_3_term_by_term(variant: th.Variant, beta: float) -> None:
+    """Eq. 5.3 with one beta throughout: 1/(eta_wg n^2) (default) or eta_g/n^2 (old)."""
+    BETA = beta
     M, k, M_a, B_a, G_a = 2.0, 5.0, 0.06, 3.0, 1.0
     p = st._arrays({"M": M, "k_L": k, "M_a": M_a, "B_a": B_a, "G_a": G_a,
                     "m_h": 0.0, "b_h": 0.0, "k_h": 0.0})
-    A = th.closed_loop("exo_payload", p, th.PRINTED)[0]
+    A = th.closed_loop("exo_payload", p, variant)[0]
     tau_pay = M * G * L_M                 # Eq. 5.3 row 1: tau_pay + k_L (no m_p l_p g)
     x = tau_pay + M_P * L_P * G           # scheduling point: the estimate of Eq. 4.20
     K1, K2, K3, K4 = _gains(x, k)
@@ -78,9 +83,14 @@ def test_physical_reading_equals_the_fmu_engine(scheme: str) -> None:
     np.testing.assert_allclose(theirs, ours, rtol=1e-5, atol=1e-5)
 
 
-def test_low_level_loop_alone_is_unstable_at_m5_k20() -> None:
-    """The reason Table 5.1's M = 5 column cannot come out: Eq. 4.3 (payload inertia, current
-    input) with the Appendix B gains, no human, no admittance, re-derived here."""
+def test_low_level_loop_alone_against_eq_4_3() -> None:
+    """The low-level loop alone (Eq. 4.3 with payload inertia, current input, the Appendix B
+    gains; no human, no admittance), re-derived here, equals the physical reading.  On the
+    corrected plant (beta = 1/(eta_wg n^2)) it is stable at M = 5 kg, k_L = 20 (before issue 12
+    it was not: the reason Table 5.1's M = 5 column could not come out) and unstable at
+    k_L = 30, where the Appendix B polynomials are evaluated beyond the range they follow the
+    LQR solution on; the literal print (Eq. 5.3, +n beta k_L, no payload inertia) is unstable
+    at M = 5 kg, k_L = 20."""
     def eq43_closed(M: float, k: float) -> float:
         J = J_P + M * L_M**2
         gp = (M * L_M + M_P * L_P) * G
@@ -90,10 +100,12 @@ def test_low_level_loop_alone_is_unstable_at_m5_k20() -> None:
         b = np.array([0, 0, K_T / J_TOT, 0])
         return float(np.linalg.eigvals(A - np.outer(b, _gains(gp, k))).real.max())
 
-    assert eq43_closed(5.0, 20.0) > 0 and eq43_closed(5.0, 5.0) < 0
-    m = th.low_level_margin("exo_payload", np.array([5.0, 5.0]), np.array([5.0, 20.0]),
-                            th.PHYSICAL)
-    np.testing.assert_allclose(m, [eq43_closed(5.0, 5.0), eq43_closed(5.0, 20.0)], rtol=1e-4)
+    pts = [(5.0, 5.0), (5.0, 20.0), (0.0, 30.0)]
+    want = [eq43_closed(M, k) for M, k in pts]
+    assert want[0] < 0 and want[1] < 0 and want[2] > 0
+    m = th.low_level_margin("exo_payload", np.array([p[0] for p in pts]),
+                            np.array([p[1] for p in pts]), th.PHYSICAL)
+    np.testing.assert_allclose(m, want, rtol=1e-4)
     assert th.low_level_margin("exo_payload", 5.0, 20.0, th.PRINTED) > 0
 
 
