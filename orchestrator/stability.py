@@ -673,7 +673,7 @@ def _default_plant() -> PlantLinearisation:
 # costs an evaluation), and the crossings are where adjacent sub-interval verdicts differ.
 
 _DENSE = 256          # Schur-Cohn grid points per segment (sampled modes)
-_SAMPLED_FITS = (17, 33, 65)
+_SAMPLED_FITS = (9, 13, 17, 33, 65)
 _TAIL_TOL = 1e-10
 
 
@@ -725,7 +725,7 @@ def schur_stable(a: np.ndarray) -> np.ndarray:
         with np.errstate(divide="ignore", invalid="ignore"):
             ok &= np.abs(a0) < np.abs(am)
         d = am[..., None] * a[..., 1:m + 1] - a0[..., None] * a[..., m - 1::-1][..., :m]
-        scale = np.abs(d).max(axis=-1, keepdims=True)
+        scale = (np.abs(d[..., :1]) + np.abs(d[..., -1:]))   # cheap rescaling, ratios kept
         a = d / np.where(scale > 0, scale, 1.0)
     return ok
 
@@ -873,6 +873,7 @@ def _sampled_candidates(eng: Engine, p0: dict[str, np.ndarray], a: float, b: flo
             break
     td = np.linspace(-1.0, 1.0, _DENSE + 1)
     res = np.full((n_cfg, 8), np.nan)
+    res_extra: list[tuple[np.ndarray, np.ndarray]] = []
     for idx, coef in coefs.values():
         if not len(idx):
             continue
@@ -883,6 +884,11 @@ def _sampled_candidates(eng: Engine, p0: dict[str, np.ndarray], a: float, b: flo
             vals = np.einsum("rpd,rds->rps", Tv, _c[rows])
             return schur_stable(vals)
 
+        # real eigenvalues through z = 1 or z = -1: p(1; t) = sum_j c_j(t), p(-1; t) =
+        # sum_j (-1)^j c_j(t) are polynomials of the interpolant's degree: exact roots
+        real_roots = [cheb_real_roots(coef @ (sign ** np.arange(coef.shape[2])))
+                      for sign in (1.0, -1.0)]
+        res_extra.append((idx, a + 0.5 * (np.concatenate(real_roots, axis=1) + 1.0) * (b - a)))
         rows = np.arange(len(idx))
         st = verdict(np.broadcast_to(td, (len(idx), len(td))), rows)
         ch_r, ch_i = np.nonzero(st[:, 1:] != st[:, :-1])
@@ -890,7 +896,7 @@ def _sampled_candidates(eng: Engine, p0: dict[str, np.ndarray], a: float, b: flo
             continue
         lo, hi = td[ch_i].copy(), td[ch_i + 1].copy()
         s_lo = st[ch_r, ch_i]
-        for _ in range(40):
+        for _ in range(8):     # to 1/256 of a grid cell; the true verdict bisects further
             mid = 0.5 * (lo + hi)
             s = verdict(mid[:, None], ch_r)[:, 0]
             same = s == s_lo
@@ -907,6 +913,10 @@ def _sampled_candidates(eng: Engine, p0: dict[str, np.ndarray], a: float, b: flo
         first = np.searchsorted(cfg_sorted, cfg_sorted)
         slot = np.arange(len(cfg_sorted)) - first
         res[cfg_sorted, slot] = roots[order]
+    for idx, rr in res_extra:
+        full = np.full((n_cfg, rr.shape[1]), np.nan)
+        full[idx] = rr
+        res = np.concatenate([res, full], axis=1)
     return res, unresolved
 
 

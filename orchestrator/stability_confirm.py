@@ -22,9 +22,12 @@ a small link perturbation: theta_p = 0.03 rad, VSM unloaded, no voluntary torque
   arm.m_hand_load = M hand_lever / FA (the arm FMU's lever is its forearm FA, Table 3.5, the
   linear model's hand_lever = 0.185 m, an assumption; with the arm's g = 9.82 of the system file
   the arm's hand-load stiffness is exactly the linear model's M g hand_lever, Eq. 5.15).  No
-  payload on the exoskeleton; the estimator starts at m_p l_p g (the linear model's scheduling
-  point) and then runs - it also reads the hand load through the cuff, which the linear model
-  does not.
+  payload on the exoskeleton; the estimator starts at (m_p l_p + M hand_lever) g, the linear
+  model's scheduling point (what Eq. 4.20 converges to when the VSM also holds the hand load
+  through the cuff) and then runs.
+* adaptive, M_a: the controller FMU adapts with its constant J_p = 0.0013 (it has no parameter
+  for the payload inertia), so the linear verdicts compared here use that rule
+  (``Engine(adaptive_payload_inertia=False)``); the grid itself uses J_p + M l_M^2.
 
 The VSM is the plant's default Eq. 3.10 fit, which the controller's own stiffness estimate
 (Eq. 3.11) also uses, so the loop runs at K_vsm(0) = ``poly_c1`` = 1.596 N m/rad near rest: the
@@ -163,8 +166,10 @@ def system_overrides(scheme: str, params: dict[str, Any], system: Any) -> list[s
         out["plant.M_payload"] = 0.0
         out["ctl.tau_pay_hand"] = M * lever * G                   # Eq. 5.11
         out["arm.m_hand_load"] = M * lever * G / (g_arm * fa)     # arm: m g FA = M g hand_lever
+        # the estimator starts where the linear model schedules the gains: what Eq. 4.20
+        # converges to with the hand load carried through the rigid cuff, (m_p l_p + M l) g
         out["ctl.tau_pay_init"] = (_start(system, "plant", "m_p") * _start(system, "plant", "l_p")
-                                   * G)
+                                   + M * lever) * G
     return [f"{k}={v!r}" for k, v in out.items()]
 
 
@@ -254,7 +259,10 @@ def confirm(scheme: str, cfg: dict[str, np.ndarray], out: Path, samples: int = 2
     names = list(points[0])
     k_rest = rest_stiffness(SYSTEMS[scheme])
     lin_cfg = {k: np.array([p[k] for p in points]) for k in names}
-    eng = Engine(scheme, ts=ts)
+    # the controller FMU adapts M_a with its own constant J_p (admittance_adapt_params gets
+    # p->J_p; the FMU has no parameter for it), so the linear verdict compared uses the same
+    # rule, not the grid's J_p + M l_M^2 (stability.Engine, adaptive_payload_inertia)
+    eng = Engine(scheme, ts=ts, adaptive_payload_inertia=False)
     lin = eng.margins({**lin_cfg, "k_L": k_rest})
     # the admittance parameters the linear model uses (the adaptive rule computes them)
     lin_parts = eng._parts(_arrays({**lin_cfg, "k_L": k_rest}))

@@ -7,9 +7,9 @@ A grid file::
     scheme = "exo_payload"              # exo_payload | adaptive | human_payload (stability.SCHEMES)
     description = "..."
     source = "thesis section 5.1.1, Eqs. 5.2-5.6, Fig. 5.5, Table 5.1"
-    k_L = { min = 1.0, max = 39.0, scan = 16, tol = 0.01 }  # critical-stiffness search (Eq. 5.6)
+    k_L = { min = 1.0, max = 39.0 }     # searched range (Eq. 5.6); every crossing is found
     k_required = 20.0                   # "stable" = stable for every k_L <= k_required
-    modes = ["continuous", "sampled"]
+    modes = ["continuous", "zoh", "sampled"]
     # ts = 0.005                        # controller sample period (default: the C default)
 
     [axes]                              # every combination is one configuration
@@ -26,6 +26,18 @@ A grid file::
     [plot]
     x = "G_a"                           # abscissa of the stability map
     lines = "M"                         # one curve / one row of the map per value
+
+Modes (stability.MODES): ``continuous`` (the thesis' method), ``zoh`` (the same loop with the
+current held for one sample period, nothing else), ``sampled`` (the firmware as it runs: EWMA,
+averaging differentiators and discrete admittance with the Appendix C constants, which the
+thesis' board ran at 5 ms, plus the hold).  The k_L search (stability.stability_intervals)
+returns every crossing and the stable intervals, not only the first crossing.
+
+Beside the dense grid, ``thesis_method`` in metrics.json repeats the thesis' own procedure
+(section 5.1.1: "the extremes of each parameter are used"; Fig. 5.5: critical stiffness against
+the plotted parameter; Table 5.1: the cut at k_vsm < 20): every axis reduced to its two
+extremes except the plotted one and the line axis, evaluated with the thesis' printed
+equations (stability_thesis) and with our model.
 
 ``largest stable value`` of ``param``: the largest grid value v such that every configuration
 with ``param <= v`` (and the ``where`` values) is stable up to ``k_required``, for all the other
@@ -46,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator.paths import BUILD_DIR, REPO_ROOT
-from orchestrator.stability import PARAMS, SCHEMES, Engine, StabilityError
+from orchestrator.stability import MODES, PARAMS, SCHEMES, Engine, StabilityError
 from orchestrator.stability_confirm import SCHEMES as CONFIRM_SCHEMES
 from orchestrator.stability_confirm import confirm
 from orchestrator.stability_thesis import (
@@ -58,8 +70,7 @@ from orchestrator.stability_thesis import (
 )
 
 GRIDS_DIR = REPO_ROOT / "orchestrator" / "grids"
-MODES = ("continuous", "sampled")
-CHUNK = 1500  # configurations per batch (memory: CHUNK * scan 16x16 matrices)
+CHUNK = 1500  # configurations per batch (memory: CHUNK * ~40 16x16 matrices)
 
 
 @dataclass
@@ -71,8 +82,7 @@ class Grid:
     axes: dict[str, np.ndarray]
     k_min: float = 1.0
     k_max: float = 39.0
-    scan: int = 16
-    tol: float = 0.01
+    tol: float = 1e-6
     k_required: float = 20.0
     modes: tuple[str, ...] = MODES
     ts: float | None = None
@@ -137,13 +147,17 @@ def load_grid(path: Path) -> Grid:
             raise StabilityError(f"{where}: fixed {name!r} is unknown or also an axis")
         fixed[name] = float(v)
     k = g.get("k_L", {})
+    unknown_k = set(k) - {"min", "max", "tol"}
+    if unknown_k:
+        raise StabilityError(f"{where}: k_L knows min, max, tol, not {sorted(unknown_k)} (the "
+                             f"search finds every crossing; there is no scan to size)")
     modes = tuple(g.get("modes", MODES))
     if not modes or any(m not in MODES for m in modes):
         raise StabilityError(f"{where}: modes must be a subset of {MODES}")
     grid = Grid(name=g["name"], scheme=g["scheme"], description=g.get("description", ""),
                 source=g.get("source", ""), axes=axes, k_min=float(k.get("min", 1.0)),
-                k_max=float(k.get("max", 39.0)), scan=int(k.get("scan", 16)),
-                tol=float(k.get("tol", 0.01)), k_required=float(g.get("k_required", 20.0)),
+                k_max=float(k.get("max", 39.0)),
+                tol=float(k.get("tol", 1e-6)), k_required=float(g.get("k_required", 20.0)),
                 modes=modes, ts=float(g["ts"]) if "ts" in g else None, fixed=fixed,
                 ranges=list(raw.get("ranges", [])), plot=dict(raw.get("plot", {})),
                 nonlinear=dict(raw.get("nonlinear", {})), path=path)
@@ -200,33 +214,38 @@ def configurations(grid: Grid) -> dict[str, np.ndarray]:
 
 
 def evaluate(grid: Grid, engine: Engine | None = None, progress: bool = False,
-             modes: tuple[str, ...] | None = None, prefix: str = "") -> dict[str, np.ndarray]:
-    """Critical stiffness and margins (at k_required) of every configuration, per mode; the
-    columns are ``<prefix><mode>.<quantity>`` beside the axis columns."""
+             modes: tuple[str, ...] | None = None, prefix: str = "",
+             cfg: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Every stability change in k_L and the margin at k_required of every configuration, per
+    mode; the columns are ``<prefix><mode>.<quantity>`` beside the axis columns
+    (``crossings``/``stable_intervals`` as JSON text); ``<prefix><mode>.wall_time_s`` holds
+    the mode's time (one value)."""
     eng = engine or Engine(grid.scheme, ts=grid.ts)
     modes = modes or grid.modes
-    cfg = configurations(grid)
+    cfg = dict(cfg) if cfg is not None else configurations(grid)
     n = len(next(iter(cfg.values()))) if cfg else 1
-    cols: dict[str, np.ndarray] = {k: v.copy() for k, v in cfg.items()}
+    cols: dict[str, np.ndarray] = {k: np.asarray(v).copy() for k, v in cfg.items()}
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=n * len(modes), desc=f"{prefix}{grid.name}", unit="cfg")
     for mode in modes:
-        res: dict[str, list[np.ndarray]] = {}
+        t0 = time.perf_counter()
+        res: dict[str, list[Any]] = {}
         for s in range(0, n, CHUNK):
             sub = {k: v[s:s + CHUNK] for k, v in cfg.items()}
-            r = eng.critical_stiffness(sub, mode, grid.k_min, grid.k_max, grid.scan, grid.tol)
-            m = eng.margins({**sub, "k_L": grid.k_required}, sampled=mode == "sampled",
-                            continuous=mode == "continuous")
-            r["margin"] = m["max_real" if mode == "continuous" else "max_abs_z"]
+            r = eng.critical_stiffness(sub, mode, grid.k_min, grid.k_max, tol=grid.tol)
+            r["margin"] = eng.margin({**sub, "k_L": grid.k_required}, mode)
+            r["crossings"] = [json.dumps(c) for c in r["crossings"]]
+            r["stable_intervals"] = [json.dumps(c) for c in r["stable_intervals"]]
             for k, v in r.items():
                 res.setdefault(k, []).append(v)
             if bar is not None:
                 bar.update(len(sub[next(iter(sub))]) if sub else 1)
         for k, v in res.items():
-            cols[f"{prefix}{mode}.{k}"] = np.concatenate(v)
+            cols[f"{prefix}{mode}.{k}"] = np.concatenate([np.asarray(x) for x in v])
         cols[f"{prefix}{mode}.stable"] = cols[f"{prefix}{mode}.k_crit"] >= grid.k_required
+        cols[f"{prefix}{mode}.wall_time_s"] = np.full(n, time.perf_counter() - t0)
     if bar is not None:
         bar.close()
     return cols
@@ -271,12 +290,21 @@ def summarise(cols: Mapping[str, np.ndarray], grid: Grid,
         out[f"{mode}.k_crit_median"] = float(np.median(k))
         out[f"{mode}.fraction_stable_whole_range"] = float(np.mean(cols[f"{mode}.stable_all"]))
         out[f"{mode}.nonmonotonic_configurations"] = int(np.sum(cols[f"{mode}.changes"] > 1))
-    if set(MODES) <= set(grid.modes):
-        d = cols["continuous.k_crit"] - cols["sampled.k_crit"]
-        out["k_crit_continuous_minus_sampled_max"] = float(d.max())
-        out["k_crit_continuous_minus_sampled_median"] = float(np.median(d))
-        out["verdict_disagreement_fraction"] = float(
-            np.mean(cols["continuous.stable"] != cols["sampled.stable"]))
+        out[f"{mode}.unstable_window_below_k_crit_max"] = int(np.sum(
+            (cols[f"{mode}.changes"] > 1) & (cols[f"{mode}.k_crit"] < grid.k_max)))
+        out[f"{mode}.unresolved_configurations"] = int(np.sum(cols[f"{mode}.unresolved"]))
+        out[f"{mode}.wall_time_s"] = float(cols[f"{mode}.wall_time_s"][0])
+    # how each discrete-time effect moves the verdict: the hold alone (zoh vs continuous), the
+    # firmware's filters on top (sampled vs zoh), both (sampled vs continuous)
+    for a, b in (("continuous", "zoh"), ("zoh", "sampled"), ("continuous", "sampled")):
+        if a in grid.modes and b in grid.modes:
+            d = cols[f"{a}.k_crit"] - cols[f"{b}.k_crit"]
+            out[f"k_crit_{a}_minus_{b}_max"] = float(d.max())
+            out[f"k_crit_{a}_minus_{b}_median"] = float(np.median(d))
+            out[f"verdict_disagreement_{a}_vs_{b}"] = float(
+                np.mean(cols[f"{a}.stable"] != cols[f"{b}.stable"]))
+            out[f"verdict_disagreement_{a}_vs_{b}_count"] = int(
+                np.sum(cols[f"{a}.stable"] != cols[f"{b}.stable"]))
     ranges = []
     for r in grid.ranges:
         entry = {"name": r["name"], "param": r["param"], "where": r.get("where", {}),
@@ -355,28 +383,161 @@ def _plot(cols: Mapping[str, np.ndarray], grid: Grid, out: Path) -> list[Path]:
     plt.close(fig)
     written.append(p)
 
-    if set(MODES) <= set(grid.modes):
-        fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
-        d = worsts["continuous"] - worsts["sampled"]
-        im = axs[0].imshow(d, aspect="auto", origin="lower", cmap="viridis",
-                           extent=(xs[0], xs[-1], 0, len(ls_vals)))
-        axs[0].set_yticks(np.arange(len(ls_vals)) + 0.5,
-                          [f"{v:g}" for v in ls_vals] if lines else [""])
-        axs[0].set_xlabel(x)
-        axs[0].set_ylabel(lines or "")
-        axs[0].set_title("worst-case k_crit: continuous - sampled [N m/rad]")
-        fig.colorbar(im, ax=axs[0])
-        axs[1].scatter(cols["continuous.k_crit"], cols["sampled.k_crit"], s=3, alpha=0.4)
-        axs[1].plot([grid.k_min, grid.k_max], [grid.k_min, grid.k_max], "k:", lw=1)
-        axs[1].set_xlabel("critical k_L, continuous")
-        axs[1].set_ylabel("critical k_L, sampled")
-        axs[1].set_title("every configuration")
+    if {"continuous", "sampled"} <= set(grid.modes):
+        pairs = [(a, b) for a, b in (("continuous", "zoh"), ("zoh", "sampled"))
+                 if a in grid.modes and b in grid.modes] or [("continuous", "sampled")]
+        fig, axs = plt.subplots(1, len(pairs), figsize=(5.5 * len(pairs), 4.4), squeeze=False)
+        for ax, (a, b) in zip(axs[0], pairs):
+            dis = cols[f"{a}.stable"] != cols[f"{b}.stable"]
+            ax.scatter(cols[f"{a}.k_crit"][~dis], cols[f"{b}.k_crit"][~dis], s=3, alpha=0.3,
+                       color="tab:blue", label="same verdict at k_required")
+            ax.scatter(cols[f"{a}.k_crit"][dis], cols[f"{b}.k_crit"][dis], s=6, alpha=0.8,
+                       color="tab:red", label=f"verdicts differ ({int(dis.sum())})")
+            ax.plot([grid.k_min, grid.k_max], [grid.k_min, grid.k_max], "k:", lw=1,
+                    label="equal")
+            ax.axhline(grid.k_required, color="grey", ls="--", lw=0.8)
+            ax.axvline(grid.k_required, color="grey", ls="--", lw=0.8,
+                       label=f"k_required = {grid.k_required:g}")
+            ax.set_xlabel(f"critical k_L, {a} [N m/rad]")
+            ax.set_ylabel(f"critical k_L, {b} [N m/rad]")
+            ax.set_title({"zoh": "the 1-sample hold alone",
+                          "sampled": "the firmware's filters on top"}[b] if a != "continuous"
+                         or b == "zoh" else f"{a} vs {b}", fontsize=9)
+            ax.legend(fontsize=7)
+            ax.grid(alpha=0.3)
+        fig.suptitle(f"{grid.name}: every configuration", fontsize=9)
         fig.tight_layout()
         p = out / "continuous_vs_sampled.png"
         fig.savefig(p, dpi=110)
         plt.close(fig)
         written.append(p)
     return written
+
+
+def _plot_thesis_method(tm: Mapping[str, Any], grid: Grid, out: Path) -> Path:
+    """Fig. 5.5 redone: worst-case critical k_L against the plotted parameter, per line value,
+    by the thesis' method (extremes, printed equations; extremes, our model) beside the dense
+    grid, with the k_vsm < 20 cut and the thesis' limits."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = tm["curves"]
+    xs = np.asarray(curves["x_values"])
+    lines = curves["line_values"]
+    fig, axs = plt.subplots(1, max(1, len(lines)), figsize=(3.2 * max(1, len(lines)), 3.8),
+                            squeeze=False, sharey=True)
+    styles = {"thesis_printed_extremes": ("tab:red", "-",
+                                          "thesis' method: printed Eq. 5.3, extremes"),
+              "ours_extremes": ("tab:orange", "--", "thesis' method on our model (extremes)"),
+              "ours_dense": ("tab:blue", "-", "dense grid, our model (continuous)")}
+    for ax, (li, lv) in zip(axs[0], enumerate(lines)):
+        for key, (color, ls, label) in styles.items():
+            ax.plot(xs, np.asarray(curves[key])[li], color=color, ls=ls, marker="o", ms=3,
+                    label=label)
+        ax.axhline(grid.k_required, color="k", ls=":", lw=1,
+                   label=f"cut k_vsm = {grid.k_required:g} (Table 5.1)")
+        for r in grid.ranges:
+            if r.get("thesis") is not None and r["param"] == curves["x"] \
+                    and curves["lines"] in r.get("where", {}) \
+                    and np.isclose(r["where"][curves["lines"]], lv) and len(r["where"]) == 1:
+                ax.axvline(float(r["thesis"]), color="tab:green", lw=1.2,
+                           label=f"thesis' limit {r['thesis']:g}")
+        ax.set_title(f"{curves['lines']} = {lv:g}", fontsize=9)
+        ax.set_xlabel(curves["x"])
+        ax.set_ylim(0, grid.k_max * 1.05)
+        ax.grid(alpha=0.3)
+    axs[0][0].set_ylabel("worst-case critical k_L [N m/rad]")
+    handles, labels = axs[0][0].get_legend_handles_labels()
+    for ax in axs[0][1:]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7)
+    fig.suptitle(f"{grid.name}: the thesis' method (Fig. 5.5) beside the dense grid",
+                 fontsize=9)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    p = out / "thesis_method.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
+def extremes_grid(grid: Grid) -> Grid:
+    """The thesis' reduction (section 5.1.1: "the extremes of each parameter are used"): every
+    axis cut to its minimum and maximum, except the plotted one and the line axis (Fig. 5.5
+    draws them) and the axes a range is read along."""
+    keep = {grid.plot.get("x"), grid.plot.get("lines")} | {r["param"] for r in grid.ranges}
+    axes = {k: (v if k in keep else np.unique([v.min(), v.max()]))
+            for k, v in grid.axes.items()}
+    return Grid(**{**grid.__dict__, "axes": axes, "name": grid.name + ".extremes"})
+
+
+def _worst_curves(cols: Mapping[str, np.ndarray], grid: Grid, mode: str) -> list[list[float]]:
+    x, lines = grid.plot.get("x") or next(iter(grid.axes)), grid.plot.get("lines")
+    xs = np.sort(grid.axes[x])
+    ls = np.sort(grid.axes[lines]) if lines else np.array([np.nan])
+    out = []
+    for lv in ls:
+        row = []
+        for xv in xs:
+            sel = np.isclose(cols[x], xv) & (np.isclose(cols[lines], lv) if lines else True)
+            row.append(float(cols[f"{mode}.k_crit"][sel].min()))
+        out.append(row)
+    return out
+
+
+def thesis_method(grid: Grid, dense: Mapping[str, np.ndarray], dense_summary: Mapping[str, Any],
+                  progress: bool = False) -> dict[str, Any]:
+    """The thesis' own procedure beside the dense grid (module docstring): every range by the
+    extremes-only grid with the thesis' printed equations, the other single-term readings and
+    our model; the Fig. 5.5 curves; a sentence per range saying where the limit comes from."""
+    ext = extremes_grid(grid)
+    cols = evaluate(ext, Engine(grid.scheme, ts=grid.ts), progress=progress,
+                    modes=("continuous",))
+    readings = {}
+    for v in variants():
+        prefix = f"thesis_eq.{v.name}."
+        cols.update(evaluate(ext, ThesisEngine(grid.scheme, v), progress=progress,
+                             modes=("continuous",), prefix=prefix))
+        readings[v.name] = f"{prefix}continuous"
+    ranges = []
+    dense_ranges = {r["name"]: r for r in dense_summary["ranges"]}
+    for r in grid.ranges:
+        entry: dict[str, Any] = {"name": r["name"], "thesis": r.get("thesis"),
+                                 "thesis_text": r.get("thesis_text", ""),
+                                 "extremes_ours": largest_stable(cols, ext, r, "continuous"),
+                                 "extremes_readings": {name: largest_stable(cols, ext, r, m)
+                                                       for name, m in readings.items()}}
+        d = dense_ranges.get(r["name"], {})
+        entry["dense"] = {m: d.get(m) for m in grid.modes}
+        pr = entry["extremes_readings"].get(PRINTED.name)
+        entry["explanation"] = (
+            f"{r.get('thesis_text') or r['name']}: the thesis' method (extremes only, "
+            f"printed Eq. 5.3/5.14, k_crit >= {grid.k_required:g}) gives {pr}; the same method "
+            f"on our model gives {entry['extremes_ours']}; the dense grid gives "
+            + ", ".join(f"{m} {entry['dense'][m]}" for m in grid.modes)
+            + ". None = already the smallest value of the box is unstable.")
+        ranges.append(entry)
+    x, lines = grid.plot.get("x") or next(iter(grid.axes)), grid.plot.get("lines")
+    thesis_cols = {k[len(f"thesis_eq.{PRINTED.name}."):]: v for k, v in cols.items()
+                   if k.startswith(f"thesis_eq.{PRINTED.name}.")}
+    thesis_cols.update({k: v for k, v in cols.items() if k in ext.axes})
+    curves = {"x": x, "lines": lines, "x_values": np.sort(grid.axes[x]).tolist(),
+              "line_values": (np.sort(grid.axes[lines]).tolist() if lines else [None]),
+              "thesis_printed_extremes": _worst_curves(thesis_cols, ext, "continuous"),
+              "ours_extremes": _worst_curves(cols, ext, "continuous"),
+              "ours_dense": _worst_curves(dense, grid, "continuous")}
+    return {"extremes_axes": {k: v.tolist() for k, v in ext.axes.items()},
+            "configurations": ext.size, "k_cut": grid.k_required, "ranges": ranges,
+            "curves": curves,
+            "note": "curves: worst case (minimum over the other axes) of the critical k_L per "
+                    "(line value, x value); 'thesis_printed_extremes' is Fig. 5.5 as the "
+                    "thesis' equations give it, 'ours_dense' the same curve over the dense "
+                    "grid. A limit of Table 5.1/5.3 is the largest x whose worst case stays "
+                    f"above the cut k_vsm = {grid.k_required:g} for every smaller x."}
 
 
 def nonlinear_confirmation_status() -> dict[str, Any]:
@@ -405,7 +566,8 @@ def thesis_reproduction(grid: Grid) -> dict[str, Any]:
     GS-LQR, no human, no admittance) at the grid's payloads and k_L = k_required, for the
     printed and the physical reading of Eq. 5.3/5.14 (orchestrator/stability_thesis.py)."""
     Ms = np.sort(grid.axes["M"]) if "M" in grid.axes else np.array([grid.fixed.get("M", 0.0)])
-    ks = np.array([2.0, 5.0, 10.0, 15.0, grid.k_required, grid.k_max])
+    y_max = Engine(grid.scheme, ts=grid.ts).gains.y_max   # the gain set's own domain
+    ks = np.unique([2.0, 5.0, 10.0, 15.0, grid.k_required, min(y_max, grid.k_max), grid.k_max])
     out: dict[str, Any] = {"k_L": ks.tolist(), "M": Ms.tolist(), "low_level_alone_max_real": {}}
     for v in (PRINTED, PHYSICAL):
         m = low_level_margin(grid.scheme, Ms[:, None], ks[None, :], v)
@@ -422,6 +584,22 @@ def thesis_reproduction(grid: Grid) -> dict[str, Any]:
     return out
 
 
+def seed_comparison(metrics: Mapping[str, Any], grid: Grid) -> list[dict[str, Any]]:
+    """Each thesis value of the grid's ranges (Tables 5.1/5.3) beside ours: the dense grid per
+    mode, and the thesis' method (extremes) on the printed equations and on our model."""
+    tm = {r["name"]: r for r in metrics["thesis_method"]["ranges"]}
+    rows = []
+    for r in metrics["ranges"]:
+        t = tm.get(r["name"], {})
+        rows.append({"name": r["name"], "thesis_text": r["thesis_text"], "thesis": r["thesis"],
+                     **{f"dense.{m}": r.get(m) for m in grid.modes},
+                     "extremes.printed_equations":
+                         t.get("extremes_readings", {}).get(PRINTED.name),
+                     "extremes.ours": t.get("extremes_ours"),
+                     "explanation": t.get("explanation", "")})
+    return rows
+
+
 def run_grid(name: str, out: Path | None = None, progress: bool = True,
              thesis_variants: list[Any] | None = None, nonlinear: bool = True,
              workers: int | None = None) -> dict[str, Any]:
@@ -431,7 +609,9 @@ def run_grid(name: str, out: Path | None = None, progress: bool = True,
     from orchestrator.results import tool_versions
 
     if thesis_variants is None:
-        thesis_variants = variants()
+        # on the dense grid: the literal print and the physical reading (= our continuous
+        # model, a check); every reading runs on the thesis' extremes (thesis_method)
+        thesis_variants = [PRINTED, PHYSICAL]
     grid = find_grid(name)
     out = out or BUILD_DIR / "grids" / grid.name
     out.mkdir(parents=True, exist_ok=True)
@@ -447,18 +627,31 @@ def run_grid(name: str, out: Path | None = None, progress: bool = True,
         thesis_modes[v.name] = f"{prefix}continuous"
     config = {"grid": grid.name, "file": str(grid.path), "scheme": grid.scheme,
               "source": grid.source, "axes": {k: v.tolist() for k, v in grid.axes.items()},
-              "fixed": grid.fixed, "k_L_search": {"min": grid.k_min, "max": grid.k_max,
-                                                   "scan": grid.scan, "tol": grid.tol},
+              "fixed": grid.fixed, "k_L_search": {
+                  "min": grid.k_min, "max": grid.k_max, "tol": grid.tol,
+                  "method": "every crossing: continuous exact polynomial guardians (a_0, "
+                            "Hurwitz Delta_{n-1}); zoh/sampled certified Chebyshev "
+                            "interpolant of the characteristic polynomial + Schur-Cohn "
+                            "(stability.stability_intervals)"},
               "controller": eng.c.__dict__, "gainset": eng.gains.name,
+              # the scheduling domain as the gain-set file gives it (clamped beyond)
+              "gainset_domain": {"x_min": eng.gains.x_min, "x_max": eng.gains.x_max,
+                                 "y_min": eng.gains.y_min, "y_max": eng.gains.y_max},
               "plant_fmu": str(eng.plant.path), "tools": tool_versions()}
     table = pa.table({k: np.asarray(v) for k, v in cols.items()})
     table = table.replace_schema_metadata({"exo.config": json.dumps(config)})
     pq.write_table(table, out / "grid.parquet")
     metrics = summarise(cols, grid, thesis_modes)
     metrics["thesis_reproduction"] = thesis_reproduction(grid)
+    metrics["thesis_method"] = thesis_method(grid, cols, metrics, progress=progress)
+    metrics["seed_comparison"] = seed_comparison(metrics, grid)
     metrics["wall_time_s"] = wall
     n_cfg = metrics["configurations"]
-    metrics["configurations_per_second"] = n_cfg * len(grid.modes) / wall if wall > 0 else 0.0
+    # configurations (each with every mode's complete k_L search) per second of our engine
+    metrics["configurations_per_second"] = n_cfg / wall if wall > 0 else 0.0
+    metrics["configurations_per_second_by_mode"] = {
+        m: n_cfg / metrics[f"{m}.wall_time_s"] for m in grid.modes
+        if metrics[f"{m}.wall_time_s"] > 0}
     status = nonlinear_confirmation_status()
     if grid.nonlinear and nonlinear and status["status"] == "available" \
             and grid.scheme in CONFIRM_SCHEMES:
@@ -476,6 +669,7 @@ def run_grid(name: str, out: Path | None = None, progress: bool = True,
                             status.get("missing", ""))
         metrics["nonlinear_confirmation"] = status
     plots = _plot(cols, grid, out)
+    plots.append(_plot_thesis_method(metrics["thesis_method"], grid, out))
     (out / "metrics.json").write_text(json.dumps({"metrics": metrics, "config": config},
                                                  indent=2, default=float))
     return {"out": out, "metrics": metrics, "plots": plots}

@@ -254,6 +254,36 @@ def test_guardians_against_their_definitions() -> None:
         np.testing.assert_allclose(np.sort(g[np.isfinite(g)]), want_r, atol=1e-9)
 
 
+def test_zoh_loop_against_scipy_discretisation() -> None:
+    """The pure-ZOH verdict: the continuous open loop (descriptor of Eqs. 5.2-5.4 + 3.34 with
+    the gains removed) discretised by scipy's ZOH and closed with the sampled GS-LQR law,
+    i = -K x + F theta_ref on the exact states; it tends to exp(max_real ts) for a short
+    period and differs from the continuous verdict when the period is long."""
+    cfg = {"m_h": 0.05, "b_h": 1.0, "k_h": 5.0, "M_a": 0.02, "B_a": 2.0, "G_a": 1.0, "M": 2.0,
+           "k_L": 7.0, "advantage": 0.3}
+    for ts in (1e-3, 5e-3):
+        eng = st.Engine("exo_payload", ts=ts)
+        E, A = descriptor(cfg, "exo_payload")
+        Acl = _explicit(E, A)
+        # the open loop: the same with K = F = 0 (the motor row loses the controller terms)
+        K, F = thesis_gains((cfg["M"] * L_M + M_P * L_P) * G, cfg["k_L"])
+        b = np.zeros(6)
+        b[2] = K_T / J_TOT
+        K6 = np.concatenate([K, [0.0, -F]])          # i = -K6 z, z = [w_p, th_p, w_m, th_m, w_r, th_r]
+        Aol = Acl + np.outer(b, K6)
+        Phi, Gam, *_ = scipy.signal.cont2discrete((Aol, b[:, None], np.eye(6), 0), ts, "zoh")
+        want = np.abs(np.linalg.eigvals(Phi - Gam @ K6[None, :])).max()
+        got = eng.margins(cfg, sampled=False, zoh=True)
+        assert got["max_abs_z_zoh"][0] == pytest.approx(want, rel=1e-9)
+    eng = st.Engine("exo_payload", ts=1e-5)
+    m = eng.margins(cfg, sampled=False, zoh=True)
+    assert m["max_abs_z_zoh"][0] == pytest.approx(np.exp(m["max_real"][0] * 1e-5), rel=1e-6)
+    # the hold alone can decide: a configuration stable in continuous time, not at 40 ms
+    slow = st.Engine("exo_payload", ts=0.04)
+    m = slow.margins({**cfg, "M": 0.0}, sampled=False, zoh=True)
+    assert m["max_real"][0] < 0 and m["max_abs_z_zoh"][0] > 1
+
+
 def _c_params(cfg: dict, scheme: str, tau_pay: float) -> cl.ExoParams:
     p = cl.exo_params()
     p.input_units = 1                         # EXO_INPUT_ENGINEERING
@@ -362,7 +392,7 @@ def test_grid_run_small(tmp_path) -> None:
 name = "test.small"
 scheme = "exo_payload"
 source = "test"
-k_L = { min = 1.0, max = 39.0, scan = 8, tol = 0.05 }
+k_L = { min = 1.0, max = 39.0 }
 k_required = 5.0
 [axes]
 B_a = [0.1, 5.0]
@@ -381,13 +411,19 @@ lines = "M"
     out = tmp_path / "out"
     assert (out / "grid.parquet").is_file() and (out / "stability_map.png").is_file()
     assert (out / "continuous_vs_sampled.png").is_file()
+    assert (out / "thesis_method.png").is_file()
     m = json.loads((out / "metrics.json").read_text())["metrics"]
     assert m["configurations"] == 12
+    # configurations (not configuration x mode) per second of the engine's wall time
+    assert m["configurations_per_second"] == pytest.approx(12 / m["wall_time_s"], rel=1e-9)
+    tm = m["thesis_method"]
+    assert tm["extremes_axes"]["B_a"] == [0.1, 5.0] and len(tm["extremes_axes"]["G_a"]) == 3
+    assert [r["name"] for r in m["seed_comparison"]] == ["G_a_max"]
     # the reported range is the definition applied to an independent per-point evaluation
     eng = st.Engine("exo_payload")
-    for mode in ("continuous", "sampled"):
+    for mode in st.MODES:
         ok = [bool(np.all(eng.stable({"B_a": 5.0, "G_a": g, "M": 0.0,
-                                      "k_L": np.linspace(1.0, 5.0, 60)}, mode)))
+                                      "k_L": np.linspace(1.0, 5.0, 400)}, mode)))
               for g in (0.0, 2.0, 4.0)]
         want = None
         for g, s in zip((0.0, 2.0, 4.0), ok):

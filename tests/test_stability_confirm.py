@@ -74,7 +74,9 @@ def test_scheme_parameter_maps_follow_the_fmus() -> None:
 
 
 def _linear(scheme: str, pt: dict[str, float]) -> tuple[float, float]:
-    m = st.Engine(scheme).margins({**pt, "k_L": sc.rest_stiffness(sc.SYSTEMS[scheme])})
+    # the controller FMU adapts M_a with its constant J_p: compare with that rule
+    m = st.Engine(scheme, adaptive_payload_inertia=False).margins(
+        {**pt, "k_L": sc.rest_stiffness(sc.SYSTEMS[scheme])})
     return float(m["max_real"][0]), float(np.log(m["max_abs_z"][0]) / 1e-3)
 
 
