@@ -230,6 +230,35 @@ def test_narrow_window_the_old_scan_misses(mode: str) -> None:
     assert iv[1][0] == pytest.approx(20.6 - d, abs=1e-6) and iv[1][1] == 39.0
 
 
+def test_scheduling_domain_comes_from_the_gainset_file(tmp_path) -> None:
+    """The search splits k_L where the gain set's own y domain ends (read from the file, not
+    assumed): a set bounded at y_max = 18 (as the Appendix B domain is being bounded) is
+    clamped beyond 18, the loop is affine in k_L there, and every crossing still matches a
+    dense scan."""
+    import tomllib
+    from dataclasses import replace
+
+    eng = st.Engine("exo_payload")
+    sched = tomllib.loads((gains.GAINSETS_DIR / "thesis_appendix_b.toml").read_text())
+    assert (eng.gains.y_min, eng.gains.y_max) == (sched["scheduling"]["y_min"],
+                                                  sched["scheduling"]["y_max"])
+    assert st._segments(eng, 1.0, 39.0)[-1][1] == 39.0
+    assert [b for _, b, _ in st._segments(eng, 1.0, 39.0)][:-1] == \
+        sorted(v for v in (eng.gains.y_min, eng.gains.y_max) if 1.0 < v < 39.0)
+    eng.gains = replace(eng.gains, y_max=18.0)
+    assert st._segments(eng, 1.0, 39.0) == [(1.0, eng.gains.y_min, False),
+                                            (eng.gains.y_min, 18.0, True), (18.0, 39.0, False)]
+    K18 = st.eval_gains(eng.gains, 3.0, 18.0)
+    np.testing.assert_array_equal(st.eval_gains(eng.gains, 3.0, 30.0), K18)
+    cfg = {"m_h": 0.01, "b_h": 0.866, "k_h": 2.739, "M_a": 0.01, "B_a": 0.707, "G_a": 2.0,
+           "M": 1.0}
+    fine = np.linspace(1.0, 39.0, 3801)
+    for mode in ("continuous", "sampled"):
+        res = eng.critical_stiffness(cfg, mode, 1.0, 39.0)
+        want = _dense_crossings(eng, cfg, mode, fine)
+        np.testing.assert_allclose(res["crossings"][0], want, atol=0.006)
+
+
 def test_guardians_against_their_definitions() -> None:
     """Orlando: Delta_{n-1} = (-1)^{n(n-1)/2} prod_{i<j} (l_i + l_j) (monic); Schur-Cohn
     verdict = all |roots| < 1 (numpy roots); colleague roots = numpy chebroots."""
