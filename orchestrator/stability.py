@@ -26,17 +26,29 @@ from three parts, each taken from the code the simulations and the board run:
   period, filters, gear ratio, efficiency, k_t, adaptive limits) are read from the C
   defaults through the host build of the control library (orchestrator.firmware_build).
 
-Two verdicts per configuration:
+Three verdicts per configuration (MODES):
 
 * **continuous** (the thesis' method): ideal state measurement, continuous admittance;
   stable when all eigenvalues of the 6x6 closed-loop matrix have negative real part;
   margin = max real part;
+* **zoh**: the same loop with nothing added but the sample-and-hold: plant + arm + the
+  continuous admittance discretised exactly at the controller's sample period, the GS-LQR law
+  on the exact states at the sample instants, current held (6x6 transition matrix); it
+  separates the effect of the hold from that of the firmware's filters;
 * **sampled**: plant + arm discretised exactly with zero-order hold at the controller's
   sample period, the controller as the C code runs it per sample: EWMA on theta_p, the
-  recursive averaging differentiators for omega_p and omega_m, the Tustin (or Appendix C
-  Euler) admittance step, gains, current held until the next sample; stable when all
-  eigenvalues of the closed-loop transition matrix lie inside the unit circle; margin =
-  max |z|.
+  recursive averaging differentiators for omega_p and omega_m (the Appendix C constants
+  alpha = 0.1, windows 8 and 2, chosen for the thesis' 5 ms board and run here at the
+  controller's period), the Tustin (or Appendix C Euler) admittance step, gains, current held
+  until the next sample; stable when all eigenvalues of the closed-loop transition matrix lie
+  inside the unit circle; margin = max |z|.
+
+Gains are scheduled at the ideal estimates (the thesis' assumption): x = what the payload
+estimator of Eq. 4.20 converges to, (M l_M + m_p l_p) g on the exoskeleton, (m_p l_p + M l) g
+with the payload M in the hand (section 5.2: the VSM holds the hand load through the cuff);
+y = k_L.  The adaptive admittance (Eqs. 5.7/5.8) uses the link inertia with the payload,
+J_p + M l_M^2 (the plant's payload_adds_inertia).  Every k_L where a verdict changes is found by
+:func:`stability_intervals` (the comment above it says why none is missed).
 
 Everything is vectorised: matrices are stacked along a leading batch axis and
 ``numpy.linalg.eigvals`` / ``scipy.linalg.expm`` work on the whole stack.  The controller's

@@ -290,8 +290,17 @@ def summarise(cols: Mapping[str, np.ndarray], grid: Grid,
         out[f"{mode}.k_crit_median"] = float(np.median(k))
         out[f"{mode}.fraction_stable_whole_range"] = float(np.mean(cols[f"{mode}.stable_all"]))
         out[f"{mode}.nonmonotonic_configurations"] = int(np.sum(cols[f"{mode}.changes"] > 1))
-        out[f"{mode}.unstable_window_below_k_crit_max"] = int(np.sum(
-            (cols[f"{mode}.changes"] > 1) & (cols[f"{mode}.k_crit"] < grid.k_max)))
+        # stable at k_required itself but not on the whole of [k_min, k_required]: a window
+        # of instability below the cut that a verdict at k_required alone does not show
+        m_req = cols[f"{mode}.margin"]
+        ok_req = (m_req < 0.0) if mode == "continuous" else (m_req < 1.0)
+        out[f"{mode}.window_below_k_required"] = int(np.sum(ok_req & ~cols[f"{mode}.stable"]))
+        # stable again somewhere above the first unstable k_L (what a first-crossing search
+        # reports wrongly when it brackets the later crossing)
+        first_unstable = cols[f"{mode}.k_crit"] <= grid.k_min
+        ch = cols[f"{mode}.changes"]
+        out[f"{mode}.restabilising_configurations"] = int(np.sum(
+            (ch >= 2) | (first_unstable & (ch >= 1))))
         out[f"{mode}.unresolved_configurations"] = int(np.sum(cols[f"{mode}.unresolved"]))
         out[f"{mode}.wall_time_s"] = float(cols[f"{mode}.wall_time_s"][0])
     # how each discrete-time effect moves the verdict: the hold alone (zoh vs continuous), the
@@ -432,7 +441,12 @@ def _plot_thesis_method(tm: Mapping[str, Any], grid: Grid, out: Path) -> Path:
                                           "thesis' method: printed Eq. 5.3, extremes"),
               "ours_extremes": ("tab:orange", "--", "thesis' method on our model (extremes)"),
               "ours_dense": ("tab:blue", "-", "dense grid, our model (continuous)")}
+    split = curves.get("ours_dense_split", {})
+    split_colors = plt.cm.viridis(np.linspace(0.15, 0.85, max(1, len(split))))
     for ax, (li, lv) in zip(axs[0], enumerate(lines)):
+        for j, (v, c) in enumerate(split.items()):
+            ax.plot(xs, np.asarray(c)[li], color=split_colors[j], lw=1.0, ls=":",
+                    label=f"dense, worst case at {curves['dense_split_axis']} = {v}")
         for key, (color, ls, label) in styles.items():
             ax.plot(xs, np.asarray(curves[key])[li], color=color, ls=ls, marker="o", ms=3,
                     label=label)
@@ -513,12 +527,38 @@ def thesis_method(grid: Grid, dense: Mapping[str, np.ndarray], dense_summary: Ma
                                                        for name, m in readings.items()}}
         d = dense_ranges.get(r["name"], {})
         entry["dense"] = {m: d.get(m) for m in grid.modes}
+        # which other parameter decides the limit: the same range with one more axis fixed
+        # at each of its values (dense grid per mode; the thesis' extremes, printed equations)
+        by_axis: dict[str, Any] = {}
+        for ax in grid.axes:
+            if ax == r["param"] or ax in r.get("where", {}):
+                continue
+            rows = []
+            for v in np.sort(grid.axes[ax]):
+                rr = {**r, "where": {**r.get("where", {}), ax: float(v)}}
+                row = {"value": float(v),
+                       **{f"dense.{m}": largest_stable(dense, grid, rr, m) for m in grid.modes}}
+                if np.any(np.isclose(ext.axes[ax], v)):
+                    row["extremes.printed_equations"] = largest_stable(
+                        cols, ext, rr, readings[PRINTED.name])
+                    row["extremes.ours"] = largest_stable(cols, ext, rr, "continuous")
+                rows.append(row)
+            by_axis[ax] = rows
+        entry["by_axis"] = by_axis
+        # the axis whose values change the dense continuous limit most
+        spread = {ax: len({str(row["dense.continuous"]) for row in rows})
+                  for ax, rows in by_axis.items()}
+        decisive = max(spread, key=lambda a: spread[a]) if spread else None
         pr = entry["extremes_readings"].get(PRINTED.name)
         entry["explanation"] = (
             f"{r.get('thesis_text') or r['name']}: the thesis' method (extremes only, "
             f"printed Eq. 5.3/5.14, k_crit >= {grid.k_required:g}) gives {pr}; the same method "
             f"on our model gives {entry['extremes_ours']}; the dense grid gives "
             + ", ".join(f"{m} {entry['dense'][m]}" for m in grid.modes)
+            + (f". Per value of {decisive} (dense, continuous): "
+               + ", ".join(f"{row['value']:g} -> {row['dense.continuous']}"
+                           for row in by_axis[decisive])
+               if decisive and spread[decisive] > 1 else "")
             + ". None = already the smallest value of the box is unstable.")
         ranges.append(entry)
     x, lines = grid.plot.get("x") or next(iter(grid.axes)), grid.plot.get("lines")
@@ -530,6 +570,22 @@ def thesis_method(grid: Grid, dense: Mapping[str, np.ndarray], dense_summary: Ma
               "thesis_printed_extremes": _worst_curves(thesis_cols, ext, "continuous"),
               "ours_extremes": _worst_curves(cols, ext, "continuous"),
               "ours_dense": _worst_curves(dense, grid, "continuous")}
+    # the dense worst case split by the axis that moves it most (e.g. B_a: Fig. 5.5 draws the
+    # admittance settings separately)
+    others = [a for a in grid.axes if a not in (x, lines)]
+    best, best_spread, split = None, -1.0, {}
+    for ax in others:
+        per = {}
+        for v in np.sort(grid.axes[ax]):
+            sel = np.isclose(dense[ax], v)
+            per[float(v)] = _worst_curves({k: val[sel] for k, val in dense.items()
+                                           if np.ndim(val) == 1 and len(val) == len(sel)},
+                                          grid, "continuous")
+        spread = float(np.ptp([np.mean(c) for c in per.values()]))
+        if spread > best_spread:
+            best, best_spread, split = ax, spread, per
+    curves["dense_split_axis"] = best
+    curves["ours_dense_split"] = {f"{v:g}": c for v, c in split.items()}
     return {"extremes_axes": {k: v.tolist() for k, v in ext.axes.items()},
             "configurations": ext.size, "k_cut": grid.k_required, "ranges": ranges,
             "curves": curves,
