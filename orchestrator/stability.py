@@ -309,7 +309,8 @@ class Engine:
 
     def __init__(self, scheme: str, plant: PlantLinearisation | None = None,
                  controller: ControllerConstants | None = None, ts: float | None = None,
-                 gainset_id: int | None = None, adaptive_payload_inertia: bool = True) -> None:
+                 gainset_id: int | None = None, adaptive_payload_inertia: bool = True,
+                 human_schedule: str = "hand_load") -> None:
         if scheme not in SCHEMES:
             raise StabilityError(f"unknown scheme {scheme!r}; expected one of {SCHEMES}")
         self.scheme = scheme
@@ -329,6 +330,12 @@ class Engine:
         # C controller's constant (admittance_adapt_params gets p->J_p), for comparisons with
         # the controller FMU.
         self.adaptive_payload_inertia = bool(adaptive_payload_inertia)
+        # human_payload gain schedule: "hand_load" x = (m_p l_p + M l) g (what Eq. 4.20
+        # converges to; default) or "arm_only" x = m_p l_p g (the engine before issue 12)
+        if human_schedule not in ("hand_load", "arm_only"):
+            raise StabilityError(f"human_schedule must be 'hand_load' or 'arm_only', not "
+                                 f"{human_schedule!r}")
+        self.human_schedule = human_schedule
 
     # ---- parts -----------------------------------------------------------------------
 
@@ -349,7 +356,7 @@ class Engine:
         # load as well, tau_vsm / sin(theta_p) -> (m_p l_p + M l) g.  (Scheduling the
         # human-payload loop at m_p l_p g alone contradicted this - and what the controller
         # FMU's estimator does in orchestrator/stability_confirm.py.)
-        x_sched = tau_pay_exo + tau_hand
+        x_sched = tau_pay_exo + (tau_hand if self.human_schedule == "hand_load" else 0.0)
         # rigid human coupling (Eq. 3.34): tau_act = -(m_h a_p + b_h omega_p + k_h theta_p),
         # a_p = row_p x + b_ti i + b_tt tau_act  (row of omega_p)
         ip, iw = PLANT_STATES.index("theta_p"), PLANT_STATES.index("omega_p")
