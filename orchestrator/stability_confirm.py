@@ -147,8 +147,13 @@ def system_overrides(scheme: str, params: dict[str, Any], system: Any) -> list[s
         if k in p and k in known:
             out[PARAMETER_MAP[k]] = p[k]
     if scheme == "exo_payload":
-        if "M" in p:
-            out["plant.M_payload"] = p["M"]
+        M = p.get("M", _start(system, "plant", "M_payload"))
+        out["plant.M_payload"] = M
+        # the estimator starts at the true payload torque amplitude (M l_M + m_p l_p) g, where
+        # the linear model schedules the gains: near theta_p = 0 the bounded Eq. 4.20 update
+        # holds its estimate (payload not observable), so it would stay at its start
+        out["ctl.tau_pay_init"] = (M * _start(system, "plant", "l_M") + _start(system, "plant", "m_p")
+                                   * _start(system, "plant", "l_p")) * G
         return [f"{k}={v!r}" for k, v in out.items()]
     if "advantage" in p:
         out["ctl.advantage"] = p["advantage"]
