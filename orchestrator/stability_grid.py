@@ -469,10 +469,10 @@ def _plot_thesis_method(tm: Mapping[str, Any], grid: Grid, out: Path) -> Path:
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
-    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7)
+    fig.legend(handles, labels, loc="lower center", ncol=3 if len(lines) > 2 else 2, fontsize=7)
     fig.suptitle(f"{grid.name}: the thesis' method (Fig. 5.5) beside the dense grid",
                  fontsize=9)
-    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    fig.tight_layout(rect=(0, 0.12 if len(lines) > 2 else 0.25, 1, 1))
     p = out / "thesis_method.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
