@@ -18,9 +18,9 @@ BETA_OLD = ETA_G / N**2        # the reading before issue 12 (Appendix C's line)
 BETA_C = ETA_G / N**2          # the firmware's feed-forward constant
 
 
-def _gains(x: float, k: float) -> np.ndarray:
+def _gains(x: float, k: float, clamp: bool = True) -> np.ndarray:
     gs = next(s for s in gains.load_all() if s.id == 1)
-    return np.array(gs.evaluate(x, k))
+    return np.array(gs.evaluate(x, k, clamp=clamp))
 
 
 @pytest.mark.parametrize("variant,beta", [(th.PRINTED, BETA), (th.PRINTED_MULTIPLYING, BETA_OLD)])
@@ -87,22 +87,24 @@ def test_low_level_loop_alone_against_eq_4_3() -> None:
     """The low-level loop alone (Eq. 4.3 with payload inertia, current input, the Appendix B
     gains; no human, no admittance), re-derived here, equals the physical reading.  On the
     corrected plant (beta = 1/(eta_wg n^2)) it is stable at M = 5 kg, k_L = 20 (before issue 12
-    it was not: the reason Table 5.1's M = 5 column could not come out) and unstable at
-    k_L = 30, where the Appendix B polynomials are evaluated beyond the range they follow the
-    LQR solution on; the literal print (Eq. 5.3, +n beta k_L, no payload inertia) is unstable
+    it was not: the reason Table 5.1's M = 5 column could not come out) and at k_L = 30 with the
+    gains held at the edge of the set's fitted domain (K_vsm <= 16.4 N m/rad, clamped), while
+    the polynomials evaluated at k_L = 30, beyond the range they follow the LQR solution on, make
+    it unstable; the literal print (Eq. 5.3, +n beta k_L, no payload inertia) is unstable
     at M = 5 kg, k_L = 20."""
-    def eq43_closed(M: float, k: float) -> float:
+    def eq43_closed(M: float, k: float, clamp: bool = True) -> float:
         J = J_P + M * L_M**2
         gp = (M * L_M + M_P * L_P) * G
         A = np.array([[-B_VSM / J, -(gp + k) / J, 0.0, k / (J * N)], [1.0, 0, 0, 0],
                       [0.0, N * BETA * k / J_TOT, -(B_M + BETA * B_VSM) / J_TOT,
                        -BETA * k / J_TOT], [0, 0, 1.0, 0]])
         b = np.array([0, 0, K_T / J_TOT, 0])
-        return float(np.linalg.eigvals(A - np.outer(b, _gains(gp, k))).real.max())
+        return float(np.linalg.eigvals(A - np.outer(b, _gains(gp, k, clamp))).real.max())
 
     pts = [(5.0, 5.0), (5.0, 20.0), (0.0, 30.0)]
     want = [eq43_closed(M, k) for M, k in pts]
-    assert want[0] < 0 and want[1] < 0 and want[2] > 0
+    assert want[0] < 0 and want[1] < 0 and want[2] < 0
+    assert eq43_closed(0.0, 30.0, clamp=False) > 0
     m = th.low_level_margin("exo_payload", np.array([p[0] for p in pts]),
                             np.array([p[1] for p in pts]), th.PHYSICAL)
     np.testing.assert_allclose(m, want, rtol=1e-4)
