@@ -86,6 +86,8 @@ def _scenario_run(args: argparse.Namespace) -> int:
         for r in doc["comparison"]["rows"]:
             verdict = "" if r["pass"] is None else (" pass" if r["pass"] else " FAIL")
             seed = "" if r["seed"] is None else f" (seed {r['seed']:g})"
+            if r.get("seed_verdict") in ("AGREES", "DISAGREES", "UNDETERMINED"):
+                seed += f" {r['seed_verdict'].lower()}"
             ours = "nan" if r["ours"] is None else f"{r['ours']:.4g}"
             parts.append(f"{r['key']}={ours}{seed}{verdict}")
         print(f"{name}: " + "; ".join(parts))
