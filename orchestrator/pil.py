@@ -135,8 +135,10 @@ GLUE_FIELDS = ("ts", "input_units", "gain_update_every")
 FMU_PARAMS = {"Ts": "ts", "input_units": "input_units", "gainset_id": "gainset_id",
               "M_a": "M_a", "B_a": "B_a", "G_a": "G_a", "advantage": "advantage",
               "tau_pay_hand": "tau_pay_hand", "tau_pay_init": "tau_pay_init",
-              "lqri_G_p": "lqri_G_p", "gain_update_every": "gain_update_every"}
-INT_FIELDS = {"input_units", "gainset_id", "gain_update_every"}
+              "lqri_G_p": "lqri_G_p", "gain_update_every": "gain_update_every",
+              "payload_gain": "payload_gain", "ff_stiffness": "ff_stiffness",
+              "theta_d_max": "theta_d_max", "omega_m_max": "omega_m_max"}
+INT_FIELDS = {"input_units", "gainset_id", "gain_update_every", "ff_stiffness"}
 
 
 def params_layout() -> ParamsLayout:

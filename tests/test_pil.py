@@ -197,3 +197,23 @@ def test_recorded_trace_errors(tmp_path):
     pq.write_table(pa.table({"time": [0.0], "plant.arm_encoder_raw": [1.0]}), tmp_path / "few.parquet")
     with pytest.raises(ValueError, match="no column 'motor_encoder_raw'"):
         pil.trace_from_results(tmp_path / "few.parquet")
+
+
+def test_every_controller_parameter_reaches_the_pil_comparison():
+    """Each tunable parameter of the exo controller FMUs (exo_variables.toml and the controller
+    manifests) is written into the firmware's exo_params for the ARM-vs-FMU comparison, except
+    `reference`, which selects the high level instead of setting a field (exo_adapter.c)."""
+    import tomllib
+    from pathlib import Path
+
+    from orchestrator import pil
+
+    root = Path(__file__).resolve().parent.parent / "firmware" / "controllers"
+    names = set()
+    for f in [root / "exo_variables.toml", *root.glob("*/manifest.toml")]:
+        doc = tomllib.loads(f.read_text())
+        if f.name == "manifest.toml" and "../exo_variables.toml" not in doc["model"].get(
+                "include", []):
+            continue   # the VSA-MC controllers have their own adapter
+        names |= {v["name"] for v in doc.get("variables", []) if v["causality"] == "parameter"}
+    assert names - set(pil.FMU_PARAMS) == {"reference"}
