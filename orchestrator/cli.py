@@ -176,7 +176,7 @@ def _grid_run(args: argparse.Namespace) -> int:
     m = res["metrics"]
     print(f"exo grid: {m['configurations']} configurations in {m['wall_time_s']:.1f} s")
     for r in m["ranges"]:
-        modes = ", ".join(f"{k} {r[k]}" for k in ("continuous", "sampled") if k in r)
+        modes = ", ".join(f"{k} {r[k]}" for k in ("continuous", "zoh", "sampled") if k in r)
         print(f"  {r['name']:24s} ours: {modes}; thesis: {r.get('thesis')}")
     print(f"exo grid: table, plots and metrics.json in {Path(res['out']).resolve()}")
     return 0
