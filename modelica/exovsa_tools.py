@@ -1,6 +1,6 @@
 """Tools for the ExoVSA Modelica package: parameter generation and package loading.
 
-Parameter declarations (DESIGN.md contract 1: one source of truth)
+Parameter declarations (docs/architecture.md, contract 1: one source of truth)
     The FMU manifests (fmus/models/<Model>/manifest.toml and the shared variable files in
     fmus/physics/) declare every parameter once.  The Modelica classes that carry the same
     parameters hold a generated region

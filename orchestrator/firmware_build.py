@@ -5,7 +5,8 @@ The host library compiles exactly the sources the firmware compiles apart from t
 drivers: ``firmware/due/due_protocol.c``, ``due_safety.c``, the control glue and the
 ``firmware/control`` files listed in ``firmware/control/sources.txt``, with
 ``-ffp-contract=off`` so that float arithmetic is evaluated as on the Cortex-M3 (no fused
-multiply-add; DESIGN.md contract 3).  The same helper (:func:`build_shared_library`) builds
+multiply-add; docs/architecture.md, contract 3).  The same helper
+(:func:`build_shared_library`) builds
 firmware/control alone (:func:`build_control_library`): the control-library tests load it through
 tests/control_lib.py, and the stability engine reads the C defaults through it
 (:func:`struct_defaults`)."""
@@ -65,8 +66,8 @@ def generated_headers() -> Path:
     return gen
 
 
-# DESIGN.md contract 3 flags for every host build of the firmware C (-ffp-contract=off: float
-# evaluated as on the Cortex-M3, no fused multiply-add)
+# The flags of docs/architecture.md, contract 3, for every host build of the firmware C
+# (-ffp-contract=off: float evaluated as on the Cortex-M3, no fused multiply-add)
 HOST_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion",
                "-ffp-contract=off", "-O2"]
 

@@ -1,4 +1,4 @@
-"""Results are data (DESIGN.md, contract 7).
+"""Results are data (docs/architecture.md, contract 7).
 
 A run writes its time series (Parquet and CSV), its metrics (``metrics.json`` with a
 ``"metrics"`` object of numbers) and its full configuration (FMU checksums, parameters,

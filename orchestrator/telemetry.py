@@ -2,7 +2,7 @@
 
 Frames are ``COBS(payload || CRC-16/CCITT-FALSE(payload), little-endian) || 0x00``.  The
 telemetry record layout, the command ranges and the frame/command codes are read from the
-firmware header itself (one declaration, DESIGN.md contract 1), so this decoder cannot
+firmware header itself (one declaration, docs/architecture.md, contract 1), so this decoder cannot
 drift from the C that produces the frames.
 
 ``exo telemetry record --port PORT [--out DIR]`` reads a run from the board and writes the

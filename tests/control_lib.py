@@ -1,6 +1,7 @@
 """Test-side wrapper of the control library: firmware/control compiled for the host by
-orchestrator.firmware_build.build_control_library (the flags of DESIGN.md contract 3 plus -fPIC
--shared) with a layout shim, and loaded through ctypes.
+orchestrator.firmware_build.build_control_library (the flags of
+docs/architecture.md, contract 3 plus -fPIC -shared) with a layout shim, and loaded through
+ctypes.
 
 The ctypes mirrors of the C structs below are checked field by field against offsetof/sizeof of
 the real structs (a generated shim compiled with the library), so a layout drift fails loudly.

@@ -405,7 +405,7 @@ def test_included_file_errors_name_the_included_file(tmp_path: Path) -> None:
 
 def test_shipped_vsm_parameters_are_declared_once() -> None:
     """VSM and ExoskeletonPlant include the shared VSM parameter file and declare none of its
-    variables themselves (DESIGN.md contract 1)."""
+    variables themselves (docs/architecture.md, contract 1)."""
     models = REPO / "fmus" / "models"
     shared = REPO / "fmus" / "physics" / "vsm_parameters.toml"
     shared_names = {v["name"] for v in tomllib.loads(shared.read_text())["variables"]}

@@ -60,4 +60,4 @@ def test_compiles_with_contract_flags_and_no_globals(tmp_path, cross: bool) -> N
             secs = [w for w in parts if w.startswith((".data", ".bss", "*COM*", ".sdata", ".sbss"))]
             if " O " in ln and secs and not secs[0].startswith(".data.rel.ro"):
                 writable.append(ln)
-        assert writable == [], "writable data in the control library (DESIGN.md contract 3)"
+        assert writable == [], "writable data in the control library (docs/architecture.md, contract 3)"

@@ -51,7 +51,8 @@ def test_vsm_geometric_matches_eqs_3_1_3_9() -> None:
 def test_vsm_geometric_zero_deflection_stiffness_is_N_F0_dJ() -> None:
     k0 = evaluate("VSM", {"vsm_type": 2, "theta_in": 0.0}, ["k_vsm"])["k_vsm"]
     assert k0 == pytest.approx(ref.vsm_geometric_stiffness_zero(), rel=1e-6)
-    # DESIGN.md: the geometric model is slightly stiffer than the fit near zero deflection
+    # docs/architecture.md (reading the seeds): the geometric model is slightly stiffer than
+    # the fit near zero deflection
     assert 1.0 < k0 / 1.596 < 1.3
 
 

@@ -1,7 +1,8 @@
 /* ctl_common.h - small shared helpers of the portable control library (firmware/control).
  *
- * DESIGN.md contract 3: C99, float arithmetic (1.0f literals), no globals, no dynamic memory,
- * no libc I/O.  Everything here is static inline so that each module stays self-contained.
+ * docs/architecture.md, contract 3: C99, float arithmetic (1.0f literals), no globals,
+ * no dynamic memory, no libc I/O.  Everything here is static inline so that each module
+ * stays self-contained.
  */
 #ifndef CTL_COMMON_H
 #define CTL_COMMON_H

@@ -1,5 +1,5 @@
 /* exo_controller.h - top-level controller of the thesis exoskeleton, called once per sample by the
- * DUE control interrupt and by the controller FMUs (DESIGN.md contracts 3 and 4).
+ * DUE control interrupt and by the controller FMUs (docs/architecture.md, contracts 3 and 4).
  *
  *   exo_params p; exo_state s; exo_inputs in; exo_outputs out;
  *   exo_params_set_defaults(&p);                 (or exo_params_set_preset(&p, EXO_PRESET_...))

@@ -3,7 +3,7 @@
  * Deflection  theta_d = theta_m / n - theta_p                         (Eq. 4.15)
  * Torque      tau_vsm = c3 theta_d^3 + c2 theta_d^2 + c1 theta_d + c0 (Eq. 3.10, N m)
  * Stiffness   K_vsm   = 3 c3 theta_d^2 + 2 c2 theta_d + c1            (Eq. 3.11 = d tau_vsm/d theta_d)
- * Positive tau_vsm drives the link towards positive theta_p (DESIGN.md conventions).
+ * Positive tau_vsm drives the link towards positive theta_p (docs/architecture.md, conventions).
  */
 #ifndef VSMCTL_H
 #define VSMCTL_H

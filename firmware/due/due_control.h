@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-/* What the board reads in one step (raw counts, DESIGN.md contract 4). */
+/* What the board reads in one step (raw counts, docs/architecture.md, contract 4). */
 struct due_hal_in {
     int32_t motor_counts;  /* TC0 quadrature position count */
     int32_t loadcell_raw;  /* HX711 24-bit reading, sign-extended (latest) */

@@ -5,7 +5,7 @@
  * the VSA-MC joint).  Pure functions of a parameter struct: no globals, no allocation,
  * no I/O.  C99.
  *
- * Conventions (DESIGN.md): deflection theta_d = theta_m / n - theta_p (thesis Eq. 4.15),
+ * Conventions (docs/architecture.md): deflection theta_d = theta_m / n - theta_p (thesis Eq. 4.15),
  * i.e. input-flange angle minus output-flange angle; a positive torque tau_vsm drives the
  * link (output flange) in the positive theta_p direction, so tau_vsm(theta_d > 0) > 0.
  *

@@ -2,7 +2,7 @@
  * model.h - the interface between a physical model and the FMI runtime.
  *
  * A model (fmus/models/<Model>/model.c) is pure C99 equations: it never sees
- * FMI types, never allocates, has no globals and does no I/O (DESIGN.md,
+ * FMI types, never allocates, has no globals and does no I/O (docs/architecture.md,
  * contract 2).  All of its data lives in a ModelData that the runtime owns,
  * one per FMU instance, so any number of instances run side by side.
  *

@@ -1,5 +1,5 @@
 /*
- * master.c - the native inner loop of the co-simulation master (DESIGN.md, contract 6).
+ * master.c - the native inner loop of the co-simulation master (docs/architecture.md, contract 6).
  *
  * The Python orchestrator (orchestrator/master.py) checks a system description, decides
  * everything (which value is read from which FMU, in which order, the signal tables, the
