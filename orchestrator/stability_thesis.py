@@ -133,26 +133,21 @@ def table_3_4() -> PlantParameters:
     return plant_parameters()
 
 
-@cache
-def efficiencies() -> dict[str, float]:
-    """eta_wg, eta_mg, eta_g from the plant manifest defaults (Table 3.4, Appendix C)."""
-    from codegen.gain_design import PLANT_MANIFEST
-    from codegen.manifest import load_manifest
-
-    m = load_manifest(PLANT_MANIFEST)
-    return {n: float(m.variable(n).start) for n in ("eta_wg", "eta_mg", "eta_g")}
+# the Variant's names for the plant's efficiency_source / efficiency_convention (model.c)
+_SOURCE = {"eta_wg": 1, "eta_table": 2, "eta_g": 3}
+_CONVENTION = {"divide": 1, "multiply": 2}
 
 
-def beta_of(v: Variant, n: float) -> float:
-    """beta of Eqs. 3.12/3.13 in the reading ``v``."""
-    e = efficiencies()
-    eta = {"eta_wg": e["eta_wg"], "eta_table": e["eta_wg"] * e["eta_mg"],
-           "eta_g": e["eta_g"]}[v.efficiency]
-    if v.convention == "divide":
-        return 1.0 / (eta * n**2)
-    if v.convention == "multiply":
-        return eta / n**2
-    raise StabilityError(f"unknown efficiency convention {v.convention!r}")
+def beta_of(v: Variant) -> float:
+    """beta of Eqs. 3.12/3.13 in the reading ``v``: the plant's own rule
+    (codegen.gain_design.PlantParameters.beta) with the reading's source and convention."""
+    if v.efficiency not in _SOURCE:
+        raise StabilityError(f"unknown efficiency {v.efficiency!r}; expected one of "
+                             f"{sorted(_SOURCE)}")
+    if v.convention not in _CONVENTION:
+        raise StabilityError(f"unknown efficiency convention {v.convention!r}")
+    return replace(table_3_4(), efficiency_source=_SOURCE[v.efficiency],
+                   efficiency_convention=_CONVENTION[v.convention]).beta
 
 
 def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
@@ -165,8 +160,8 @@ def closed_loop(scheme: str, p: Mapping[str, np.ndarray], v: Variant = PRINTED,
     gs = gainset(gainset_id)
     n_cfg = len(p["k_L"])
     kL, M = p["k_L"], p["M"]
-    beta = beta_of(v, t.n)
-    beta_ff = beta if v.feedforward_beta == "model" else efficiencies()["eta_g"] / t.n**2
+    beta = beta_of(v)
+    beta_ff = beta if v.feedforward_beta == "model" else t.eta_g / t.n**2
     arm = t.m_p * t.l_p * t.g
     hand = scheme == "human_payload"
     M_exo = np.zeros_like(M) if hand else M
