@@ -309,6 +309,7 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
     float M_a = p->M_a, B_a = p->B_a, G_a = p->G_a;
     vsmctl_params vp;
     const float beta = p->eta_g / (p->n_gear * p->n_gear);
+    const gainsched_set *const set = gainsets_find(p->gainset_id); /* schedule and its domain */
     int32_t i;
 
     if (!s->initialised) {
@@ -414,8 +415,7 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
     } else {
         /* Appendix C's update, frozen where |sin theta_p| < payload_sin_min (not observable there,
            else it winds up without bound) and clamped to [0, x_max of the gain set's domain] */
-        const gainsched_set *dom = gainsets_find(p->gainset_id);
-        const float tau_max = (dom != (const gainsched_set *)0) ? dom->x_max : (float)INFINITY;
+        const float tau_max = (set != (const gainsched_set *)0) ? set->x_max : (float)INFINITY;
         int32_t frozen = 0;
         tau_pay_hat = payload_update_incremental_bounded(&s->pay_inc, out->tau_vsm, theta_p,
                                                          p->payload_gain, p->payload_sin_min,
@@ -463,7 +463,6 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
         F = lqri_compute_feedforward(K, p->lqri_G_p, p->lqri_k_L, p->n_gear, beta, p->k_t);
         u = lqri_step(&s->lqri, K, F, x, theta_ref, p->ts);
     } else {
-        const gainsched_set *set = gainsets_find(p->gainset_id);
         if (set == (const gainsched_set *)0) {
             faults |= SAFETY_FAULT_PARAMS;
         } else {

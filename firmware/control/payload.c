@@ -3,6 +3,7 @@
 
 #include <math.h>
 
+#include "ctl_common.h"
 #include "fastmath.h"
 
 float payload_estimate_static(float tau_vsm, float theta_p, float sin_min, float previous,
@@ -43,10 +44,6 @@ float payload_update_incremental_bounded(payload_incremental *e, float tau_vsm, 
     if (!hold) {
         (void)payload_update_incremental(e, tau_vsm, theta_p, gain);
     }
-    if (e->tau_pay < 0.0f) {
-        e->tau_pay = 0.0f;
-    } else if (e->tau_pay > tau_max) {
-        e->tau_pay = tau_max;
-    }
+    e->tau_pay = ctl_clamp_float(e->tau_pay, 0.0f, tau_max);
     return e->tau_pay;
 }
