@@ -59,7 +59,7 @@ def chirp_cycles(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: floa
     for a, b in itertools.pairwise(up):
         k = a + int(np.argmax(y[a:b]))
         peaks.append(y[k] - bias)
-        amps.append(0.5 * float(np.max(y[a:b]) - np.min(y[a:b])))
+        amps.append(0.5 * float(y[k] - np.min(y[a:b])))
         times.append(t[k])
     return {"time": np.array(times), "peak": np.array(peaks), "amplitude": np.array(amps)}
 
