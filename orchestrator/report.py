@@ -88,13 +88,14 @@ def _ours(r: dict[str, Any]) -> str:
     return f'<td>{_fmt(r["ours"])}{unit}{extra}</td>'
 
 
-def _seed(r: dict[str, Any]) -> str:
+def _seed(r: dict[str, Any], verdict: str | None) -> str:
+    """The seed cell; ``verdict``: the row's seed verdict (:func:`_seed_verdict`)."""
     bound = r.get("seed_bound")
     if r.get("seed") is not None:
         return f'<td>{_fmt(r["seed"])}</td>'
     if bound:
         return f'<td>{html.escape(bound["relation"])} {_fmt(bound["value"])}</td>'
-    if _seed_verdict(r) is None:
+    if verdict is None:
         return '<td class="na">-</td>'
     return '<td class="na">no seed value</td>'
 
@@ -177,7 +178,7 @@ def write_report(results: Path = BUILD_DIR / "scenarios", out: Path | None = Non
                 tol_text += f'<div class="why">{html.escape(r["agree_why"])}</div>'
             note = (f'<div class="why">{html.escape(r["note"])}</div>' if r.get("note") else "")
             table.append(f'<tr id="{anchor}.{html.escape(r["key"])}">'
-                         f'<td>{html.escape(r["key"])}{note}</td>{_ours(r)}{_seed(r)}'
+                         f'<td>{html.escape(r["key"])}{note}</td>{_ours(r)}{_seed(r, sv)}'
                          f'<td>{html.escape(r.get("seed_text", ""))}</td>{_cell(sv, tol_text)}'
                          f'<td>{req_text}</td>{_cell(rv)}</tr>')
         table.append("</table>")
