@@ -561,6 +561,38 @@ def _check_expr(text: str, names: set[str], where: str) -> list[str]:
 # ---- running -----------------------------------------------------------------------------
 
 
+def metric_samples(spec: MetricSpec, ns: Mapping[str, np.ndarray]
+                   ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """The metric's series ``expr``, the samples it reads (its window and mask, finite) and
+    their count: ``samples`` and, with a mask, ``mask_kept`` (its share of the window)."""
+    from orchestrator import metrics as mt
+
+    y = evaluate(spec.expr, ns)
+    sel = mt.window(ns["time"], spec.after, spec.until)
+    info: dict[str, Any] = {}
+    if spec.mask is not None:
+        in_window = int(np.count_nonzero(sel))
+        sel &= evaluate(spec.mask, ns) > 0.5
+        info["mask_kept"] = (float(np.count_nonzero(sel)) / in_window if in_window
+                             else float("nan"))
+    sel &= np.isfinite(y)
+    info["samples"] = int(np.count_nonzero(sel))
+    return y, sel, info
+
+
+def chirp_reference(spec: MetricSpec, ns: Mapping[str, np.ndarray],
+                    sig: Mapping[str, Any]) -> np.ndarray:
+    """The input a chirp_bandwidth metric's chirp drives: recorded, or else the chirp table
+    itself evaluated on the output grid."""
+    ref = ns.get(str(spec.signal))
+    if ref is None:
+        from orchestrator.signals import signal_table
+
+        t = ns["time"]
+        ref = signal_table(sig, float(t[0]), float(t[-1]), 1e-4, "chirp")(t)
+    return np.asarray(ref)
+
+
 def compute_metric(spec: MetricSpec, ns: Mapping[str, np.ndarray],
                    signals: Mapping[str, Mapping[str, Any]]) -> tuple[dict[str, float],
                                                                   dict[str, Any]]:
@@ -571,26 +603,12 @@ def compute_metric(spec: MetricSpec, ns: Mapping[str, np.ndarray],
     from orchestrator import metrics as mt
 
     t = ns["time"]
-    y = evaluate(spec.expr, ns)
-    sel = mt.window(t, spec.after, spec.until)
-    info: dict[str, Any] = {}
-    if spec.mask is not None:
-        in_window = int(np.count_nonzero(sel))
-        sel &= evaluate(spec.mask, ns) > 0.5
-        info["mask_kept"] = (float(np.count_nonzero(sel)) / in_window if in_window
-                             else float("nan"))
-    sel &= np.isfinite(y)
-    info["samples"] = int(np.count_nonzero(sel))
+    y, sel, info = metric_samples(spec, ns)
     if spec.kind == "chirp_bandwidth":
         sig = signals[str(spec.signal)]
         bias, amp = float(sig.get("bias", 0.0)), float(sig["amplitude"])
-        ref_name = str(spec.signal)
-        ref = ns.get(ref_name)
-        if ref is None:   # the chirp table itself, evaluated on the output grid
-            from orchestrator.signals import signal_table
-
-            ref = signal_table(sig, float(t[0]), float(t[-1]), 1e-4, "chirp")(t)
-        res = mt.chirp_bandwidth(t[sel], y[sel], np.asarray(ref)[sel], bias, amp,
+        ref = chirp_reference(spec, ns, sig)
+        res = mt.chirp_bandwidth(t[sel], y[sel], ref[sel], bias, amp,
                                  float(sig["f0"]), float(sig["f1"]), float(sig["duration"]),
                                  float(sig.get("start_time", 0.0)),
                                  str(sig.get("method", "linear")))

@@ -337,25 +337,17 @@ def _chirp_gain_panel(ax: Any, spec: MetricSpec, ns: Mapping[str, np.ndarray],
                       latches: Sequence[tuple[str, float, int]]) -> None:
     """The chirp reading per cycle, on the samples the metric reads (its window and mask)."""
     from orchestrator import metrics as mt
-    from orchestrator.scenario import evaluate
+    from orchestrator.scenario import chirp_reference, metric_samples
 
     t = ns["time"]
     sig = signals.get(str(spec.signal))
     if sig is None:
         ax.text(0.5, 0.5, f"chirp signal {spec.signal} not known", transform=ax.transAxes)
         return
-    y = evaluate(spec.expr, ns)
-    sel = mt.window(t, spec.after, spec.until) & np.isfinite(y)
-    if spec.mask is not None:
-        sel &= evaluate(spec.mask, ns) > 0.5
-    ref = ns.get(str(spec.signal))
-    if ref is None:
-        from orchestrator.signals import signal_table
-
-        ref = signal_table(sig, float(t[0]), float(t[-1]), 1e-4, "chirp")(t)
+    y, sel, _ = metric_samples(spec, ns)
+    ref = chirp_reference(spec, ns, sig)
     amp, bias = float(sig["amplitude"]), float(sig.get("bias", 0.0))
-    cyc = mt.chirp_cycles(t[sel], y[sel], np.asarray(ref)[sel], bias,
-                          float(sig.get("start_time", 0.0)))
+    cyc = mt.chirp_cycles(t[sel], y[sel], ref[sel], bias, float(sig.get("start_time", 0.0)))
     colour = colours.get(spec.expr, "k")
     ax.plot(cyc["time"], cyc["amplitude"] / amp, color=colour, linewidth=1.2,
             label="gain per cycle: half peak-to-peak / A")
