@@ -829,8 +829,7 @@ def _finite_or_null(obj: Any) -> Any:
 
 
 def _json_default(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
+    """What json cannot write itself (floats never reach here: NaN is _finite_or_null's)."""
     if isinstance(obj, (np.floating, np.integer)):
         return obj.item()
     return str(obj)
