@@ -120,9 +120,8 @@ def check_plot(spec: Any, where: str, metric_keys: Sequence[str] | Mapping[str, 
         if labels is not None and (not isinstance(labels, list) or len(labels) != len(ys)
                                    or not all(isinstance(lb, str) for lb in labels)):
             problems.append(f"{pw}: 'labels' must be a list of {len(ys)} strings (one per y)")
-        for k in ("ylabel",):
-            if k in panel and not isinstance(panel[k], str):
-                problems.append(f"{pw}: '{k}' must be a string")
+        if "ylabel" in panel and not isinstance(panel["ylabel"], str):
+            problems.append(f"{pw}: 'ylabel' must be a string")
         for k in ("mask", "split"):
             if k in panel and not isinstance(panel[k], bool):
                 problems.append(f"{pw}: '{k}' must be true or false")
@@ -172,8 +171,7 @@ def colour_map(sc: Scenario) -> dict[str, Any]:
     return colours
 
 
-def _fault_series(sc: Scenario, spec: Mapping[str, Any], ns: Mapping[str, np.ndarray]
-                  ) -> list[str]:
+def _fault_series(spec: Mapping[str, Any], ns: Mapping[str, np.ndarray]) -> list[str]:
     if "faults" in spec:
         return [str(f) for f in spec["faults"]]
     return sorted(k for k in ns if k.endswith(".faults"))
@@ -235,14 +233,14 @@ def _chirp_time(sig: Mapping[str, Any], w: float) -> float | None:
 
 
 def _draw_metric(ax: Any, spec: MetricSpec, t: np.ndarray, colour: Any,
-                 ours: float | None, chirp: Mapping[str, Any] | None,
-                 values: Mapping[str, float | None] | None = None) -> None:
-    """The seed's value (or bound) with its tolerance, the requirement and ours."""
+                 chirp: Mapping[str, Any] | None, values: Mapping[str, float | None]) -> None:
+    """The seed's value (or bound) with its tolerance, the requirement and ours (``values``:
+    our metrics by key)."""
+    ours = values.get(spec.key)
     if spec.kind == "chirp_bandwidth":
         if chirp is None:
             return
         marks = []
-        values = values or {}
         bound = values.get(f"{spec.key}_bound_rad_s")
         status = values.get(f"{spec.key}_status")
         if ours is not None and math.isfinite(ours):
@@ -356,7 +354,7 @@ def _chirp_gain_panel(ax: Any, spec: MetricSpec, ns: Mapping[str, np.ndarray],
     ax.axhline(10.0 ** (-3.0 / 20.0), color="0.3", linestyle="--", linewidth=0.8,
                label="-3 dB (0.708)")
     ax.axhline(1.0, color="0.6", linestyle=":", linewidth=0.8, label="gain 1")
-    _draw_metric(ax, spec, t, colour, values.get(spec.key), sig, values)
+    _draw_metric(ax, spec, t, colour, sig, values)
     _draw_latches(ax, t, latches)
     ax.set_ylabel(f"{spec.key}: response / A")
     ax.grid(True, alpha=0.3)
@@ -396,7 +394,7 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
     for spec in sc.plots:
         panels = spec["panels"]
         latches = []
-        for f in _fault_series(sc, spec, ns):
+        for f in _fault_series(spec, ns):
             latch = fault_latch(t, evaluate(f, ns))
             if latch is not None:
                 latches.append((f, *latch))
@@ -444,7 +442,7 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
                 colour = colours.get(m.expr, "k")
                 ax_m = right if (k_split is not None and m.expr == exprs[k_split]) else ax
                 chirp = signals.get(str(m.signal)) if m.signal else None
-                _draw_metric(ax_m, m, t, colour, values.get(m.key), chirp, values)
+                _draw_metric(ax_m, m, t, colour, chirp, values)
             _draw_latches(ax, t, latches)
             if "xlim" in panel:
                 ax.set_xlim(*panel["xlim"])
