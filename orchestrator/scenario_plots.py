@@ -47,15 +47,12 @@ What a reviewer reads at a glance:
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 if TYPE_CHECKING:
@@ -65,10 +62,29 @@ PLOT_KEYS = {"file", "title", "panels", "faults"}
 PANEL_KEYS = {"y", "labels", "ylabel", "hlines", "metrics", "mask", "split", "ylim", "xlim",
               "chirp_gain"}
 SPLIT_RATIO = 10.0
-# signals: tab10 without its red (red is kept for requirements and faults), then tab20b
-_PALETTE = [matplotlib.colormaps["tab10"](k) for k in range(10) if k != 3] + \
-    [matplotlib.colormaps["tab20b"](k) for k in range(0, 20, 2)]
 _SIZE_KINDS = ("mean_abs", "rms", "max_abs")
+
+
+@functools.cache
+def _pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend, imported at the first figure: loading a scenario
+    (check_plot) does not pull in matplotlib."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+@functools.cache
+def _palette() -> list[Any]:
+    """Signal colours: tab10 without its red (red is kept for requirements and faults), then
+    tab20b."""
+    import matplotlib
+
+    return [matplotlib.colormaps["tab10"](k) for k in range(10) if k != 3] + \
+        [matplotlib.colormaps["tab20b"](k) for k in range(0, 20, 2)]
 
 
 def check_plot(spec: Any, where: str, metric_keys: Sequence[str] | Mapping[str, str]
@@ -159,6 +175,7 @@ def colour_map(sc: Scenario) -> dict[str, Any]:
     """One colour per plotted expression, the same in every panel and figure of a scenario:
     assigned in order of first appearance over all figures."""
     colours: dict[str, Any] = {}
+    palette = _palette()
     by_key = {m.key: m for m in sc.metrics}
     for spec in sc.plots:
         for panel in spec["panels"]:
@@ -167,7 +184,7 @@ def colour_map(sc: Scenario) -> dict[str, Any]:
                 ys = [by_key[panel["chirp_gain"]].expr]
             for y in ys:
                 if str(y) not in colours:
-                    colours[str(y)] = _PALETTE[len(colours) % len(_PALETTE)]
+                    colours[str(y)] = palette[len(colours) % len(palette)]
     return colours
 
 
@@ -370,7 +387,7 @@ def plot_scenario(sc: Scenario, ns: Mapping[str, np.ndarray], out: Path,
     for name, fig in scenario_figures(sc, ns, values, signals):
         path = out / name
         fig.savefig(path, dpi=100)
-        plt.close(fig)
+        _pyplot().close(fig)
         paths.append(path)
     return paths
 
@@ -398,8 +415,8 @@ def scenario_figures(sc: Scenario, ns: Mapping[str, np.ndarray],
             latch = fault_latch(t, evaluate(f, ns))
             if latch is not None:
                 latches.append((f, *latch))
-        fig, axes = plt.subplots(len(panels), 1, figsize=(13, 2.6 * len(panels) + 0.8),
-                                 sharex=True, constrained_layout=True, squeeze=False)
+        fig, axes = _pyplot().subplots(len(panels), 1, figsize=(13, 2.6 * len(panels) + 0.8),
+                                       sharex=True, constrained_layout=True, squeeze=False)
         for ax, panel in zip(axes[:, 0], panels, strict=True):
             if "chirp_gain" in panel:
                 _chirp_gain_panel(ax, by_key[str(panel["chirp_gain"])], ns, colours, values,
