@@ -322,11 +322,21 @@ def closed_loop_margins(gains: Sequence[float] | np.ndarray, p: PlantParameters,
                         k_vsm: float, ts: float) -> tuple[float, float]:
     """(largest real part of eig(A - B K), largest |eig(Ad - Bd K)|) of the linear model with
     u = -K x, continuous and sampled with zero-order hold at ``ts``."""
+    cont, (disc,) = _margins(gains, p, tau_pay, k_vsm, (ts,))
+    return cont, disc
+
+
+def _margins(gains: Sequence[float] | np.ndarray, p: PlantParameters, tau_pay: float,
+             k_vsm: float, ts: Sequence[float]) -> tuple[float, list[float]]:
+    """:func:`closed_loop_margins` for several sample periods: the model and the continuous
+    eigenvalues once, the zero-order-hold discretisation per period."""
     a, b = linear_model(p, tau_pay, k_vsm)
     k = np.asarray(gains, dtype=float).reshape(1, 4)
     cont = float(np.max(np.linalg.eigvals(a - b @ k).real))
-    ad, bd, *_ = signal.cont2discrete((a, b, np.eye(4), np.zeros((4, 1))), ts, method="zoh")
-    disc = float(np.max(np.abs(np.linalg.eigvals(ad - bd @ k))))
+    disc = []
+    for t in ts:
+        ad, bd, *_ = signal.cont2discrete((a, b, np.eye(4), np.zeros((4, 1))), t, method="zoh")
+        disc.append(float(np.max(np.abs(np.linalg.eigvals(ad - bd @ k)))))
     return cont, disc
 
 
@@ -527,9 +537,7 @@ def stability_over(evaluate: Callable[[float, float], Sequence[float]], p: Plant
     for i, m in enumerate(masses):
         x = float(payload_torque(p, m))
         for j, y in enumerate(stiffnesses):
-            k = evaluate(x, float(y))
-            for t_i, t in enumerate(ts):
-                cont[i, j], disc[t_i, i, j] = closed_loop_margins(k, p, x, float(y), t)
+            cont[i, j], disc[:, i, j] = _margins(evaluate(x, float(y)), p, x, float(y), ts)
     return cont, disc
 
 
@@ -558,42 +566,30 @@ def comparison_report(p: PlantParameters | None = None, s: GainSet | None = None
     xs, ys = design_grid(p)
     thesis = gainset_grid(s, xs, ys, clamp=False)
     bn2_fit = fit_beta_n2(thesis, p, xs, ys)
-    cases = [("plant default: 1/(eta_wg n^2)", 1.0 / p.eta_wg),
-             ("1/(eta_wg eta_mg n^2)", 1.0 / p.eta_table),
-             ("before issue 12: eta_g/n^2", p.eta_g),
-             ("free fit", bn2_fit)]
+    cases = [(label, _with_efficiency(p, src, conv)) for label, src, conv in (
+        ("plant default: 1/(eta_wg n^2)", 1, 1), ("1/(eta_wg eta_mg n^2)", 2, 1),
+        ("before issue 12: eta_g/n^2", 3, 2))]
     out += ["", f"Design grid ({xs.size} x {ys.size} points, K_vsm {ys[0]:.3f}..{ys[-1]:.2f}):", "",
             ("| beta | beta n^2 | median rel. error K1, K2, K3, K4 | all gains | K2 + n K4 | "
             "opposite sign |"), "| --- | --- | --- | --- | --- | --- |"]
-    for label, bn2 in cases:
-        a = agreement(thesis, lqr_grid(p, xs, ys, beta=bn2 / p.n**2), p.n, label, bn2)
-        out.append(f"| {label} | {bn2:.3f} | "
-                   + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
-                   + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
-                   f"{a.sign_flips} of {a.count} |")
+    for label, q in cases:
+        out.append(_agreement_row(label, agreement(thesis, lqr_grid(q, xs, ys), q.n, label,
+                                                   q.beta * q.n**2)))
+    out.append(_agreement_row("free fit", agreement(
+        thesis, lqr_grid(p, xs, ys, beta=bn2_fit / p.n**2), p.n, "free fit", bn2_fit)))
     lqr_default = lqr_grid(p, xs, ys)
-    a = agreement(thesis[1:], lqr_default[1:], p.n, "", p.beta * p.n**2)
-    out.append(f"| default, without the M = 0 row (payload >= {PAYLOAD_MAX_KG / (xs.size - 1):.2f}"
-               f" kg) | {p.beta * p.n**2:.3f} | "
-               + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
-               + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
-               f"{a.sign_flips} of {a.count} |")
+    out.append(_agreement_row(
+        f"default, without the M = 0 row (payload >= {PAYLOAD_MAX_KG / (xs.size - 1):.2f} kg)",
+        agreement(thesis[1:], lqr_default[1:], p.n, "", p.beta * p.n**2)))
     # the other reading of x: the payload torque alone, M g l_M (the set evaluated at x - m_p l_p g)
     shifted = np.array([[s.evaluate(float(x) - p.gravity_arm, float(y), clamp=False) for y in ys]
                         for x in xs])
-    a = agreement(shifted, lqr_default, p.n, "", p.beta * p.n**2)
-    out.append(f"| default, x read as the payload torque M g l_M | {p.beta * p.n**2:.3f} | "
-               + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
-               + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
-               f"{a.sign_flips} of {a.count} |")
+    out.append(_agreement_row("default, x read as the payload torque M g l_M",
+                              agreement(shifted, lqr_default, p.n, "", p.beta * p.n**2)))
     for label, q in (("default, but link inertia J_p only", replace(p, payload_adds_inertia=False)),
                      ("default, but torque input (k_t = 1)", replace(p, k_t=1.0))):
-        bn2 = q.beta * q.n**2
-        a = agreement(thesis, lqr_grid(q, xs, ys), q.n, label, bn2)
-        out.append(f"| {label} | {bn2:.3f} | "
-                   + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
-                   + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
-                   f"{a.sign_flips} of {a.count} |")
+        out.append(_agreement_row(label, agreement(thesis, lqr_grid(q, xs, ys), q.n, label,
+                                                   q.beta * q.n**2)))
     out += ["", (f"Free fit: beta n^2 = {bn2_fit:.3f}, i.e. eta = {1.0 / bn2_fit:.3f} if "
             f"beta = 1/(eta n^2) (eta_wg = {p.eta_wg}, eta_wg eta_mg = {p.eta_table:.3f}), or "
             f"eta = {bn2_fit:.2f} if beta = eta/n^2 (eta_g = {p.eta_g}).")]
@@ -633,10 +629,8 @@ def comparison_report(p: PlantParameters | None = None, s: GainSet | None = None
             f"{stiff[0]}..{stiff[-1]} (the set's domain):"), "",
             ("| plant beta | unstable (continuous) | max Re [1/s] | max abs(z) 1 ms | "
             "max abs(z) 5 ms |"), "| --- | --- | --- | --- | --- |"]
-    for label, src, conv in (("1/(eta_wg n^2) (default)", 1, 1),
-                             ("1/(eta_wg eta_mg n^2)", 2, 1),
-                             ("eta_g/n^2 (before issue 12)", 3, 2)):
-        q = _with_efficiency(p, src, conv)
+    for label, (_, q) in zip(("1/(eta_wg n^2) (default)", "1/(eta_wg eta_mg n^2)",
+                              "eta_g/n^2 (before issue 12)"), cases):
         cont, disc = stability_over(s.evaluate, q, masses, stiff)
         out.append(f"| {label} | {int(np.sum(cont >= 0.0))} of {cont.size} | "
                    f"{np.max(cont):+.2f} | {np.max(disc[0]):.4f} | {np.max(disc[1]):.4f} |")
@@ -645,6 +639,13 @@ def comparison_report(p: PlantParameters | None = None, s: GainSet | None = None
 
 def _with_efficiency(p: PlantParameters, source: int, convention: int) -> PlantParameters:
     return replace(p, efficiency_source=source, efficiency_convention=convention)
+
+
+def _agreement_row(label: str, a: Agreement) -> str:
+    """One row of the comparison table: | label | beta n^2 | medians | K2 + n K4 | signs |."""
+    return (f"| {label} | {a.beta_n2:.3f} | " + ", ".join(f"{100 * v:.1f} %" for v in a.median_rel)
+            + f" | {100 * a.median_all:.1f} % | {100 * a.k2_nk4:.2f} % | "
+            f"{a.sign_flips} of {a.count} |")
 
 
 def main(argv: list[str] | None = None) -> int:
