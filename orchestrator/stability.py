@@ -80,6 +80,12 @@ MODES = ("continuous", "zoh", "sampled")
 MARGIN_KEY = {"continuous": "max_real", "zoh": "max_abs_z_zoh", "sampled": "max_abs_z"}
 G = 9.82  # Table 3.4
 
+
+def margin_stable(margin: np.ndarray, mode: str) -> np.ndarray:
+    """The verdict of a margin (MARGIN_KEY): max real part < 0 (continuous), max |z| < 1."""
+    return (margin < 0.0) if mode == "continuous" else (margin < 1.0)
+
+
 # plant state order of the FMU (derivatives listed in modelDescription order)
 PLANT_STATES = ("theta_m", "omega_m", "theta_p", "omega_p")
 PLANT_INPUTS = ("i_cmd", "tau_act")
@@ -589,8 +595,7 @@ class Engine:
     def stable(self, cfg: Mapping[str, Any], mode: str) -> np.ndarray:
         if mode not in MODES:
             raise StabilityError(f"mode must be one of {MODES}, not {mode!r}")
-        m = self.margin(cfg, mode)
-        return (m < 0.0) if mode == "continuous" else (m < 1.0)
+        return margin_stable(self.margin(cfg, mode), mode)
 
     def critical_stiffness(self, cfg: Mapping[str, Any], mode: str, k_min: float = 1.0,
                            k_max: float = 39.0, tol: float = 1e-9) -> dict[str, Any]:

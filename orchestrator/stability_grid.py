@@ -58,7 +58,14 @@ from typing import Any
 import numpy as np
 
 from orchestrator.paths import BUILD_DIR, REPO_ROOT
-from orchestrator.stability import MODES, PARAMS, SCHEMES, Engine, StabilityError
+from orchestrator.stability import (
+    MODES,
+    PARAMS,
+    SCHEMES,
+    Engine,
+    StabilityError,
+    margin_stable,
+)
 from orchestrator.stability_confirm import SCHEMES as CONFIRM_SCHEMES
 from orchestrator.stability_confirm import confirm
 from orchestrator.stability_thesis import (
@@ -292,8 +299,7 @@ def summarise(cols: Mapping[str, np.ndarray], grid: Grid,
         out[f"{mode}.nonmonotonic_configurations"] = int(np.sum(cols[f"{mode}.changes"] > 1))
         # stable at k_required itself but not on the whole of [k_min, k_required]: a window
         # of instability below the cut that a verdict at k_required alone does not show
-        m_req = cols[f"{mode}.margin"]
-        ok_req = (m_req < 0.0) if mode == "continuous" else (m_req < 1.0)
+        ok_req = margin_stable(cols[f"{mode}.margin"], mode)
         out[f"{mode}.window_below_k_required"] = int(np.sum(ok_req & ~cols[f"{mode}.stable"]))
         # stable again somewhere above the first unstable k_L (what a first-crossing search
         # reports wrongly when it brackets the later crossing)
