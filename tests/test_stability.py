@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import ctypes as C
+import functools
 import json
 
 import control
@@ -47,8 +48,14 @@ def eq_4_3(k: float, M: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return A, b_i, b_tau
 
 
+@functools.cache
+def thesis_set() -> gains.GainSet:
+    """The Appendix B set (id 1), read once for every thesis_gains call."""
+    return next(s for s in gains.load_all() if s.id == 1)
+
+
 def thesis_gains(tau_pay: float, k: float) -> tuple[np.ndarray, float]:
-    gs = next(s for s in gains.load_all() if s.id == 1)
+    gs = thesis_set()
     K = np.array(gs.evaluate(tau_pay, k))
     x = min(max(tau_pay, gs.x_min), gs.x_max)
     y = min(max(k, gs.y_min), gs.y_max)
