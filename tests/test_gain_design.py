@@ -5,6 +5,7 @@ linearisation, and how the Appendix B set relates to an LQR on the corrected pla
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import shutil
 import tomllib
@@ -53,7 +54,9 @@ def design(plant: gd.PlantParameters) -> gd.Design:
     return gd.design(plant)
 
 
+@functools.cache
 def gainset(name: str) -> GainSet:
+    """A committed gain set, read once (GainSet is immutable)."""
     return load_gainset(GAINSETS / f"{name}.toml")
 
 
