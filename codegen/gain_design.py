@@ -510,9 +510,10 @@ def stiffness_fit_limit(s: GainSet, p: PlantParameters, step: float = 0.05,
     span = float(ys[-1] - ys[0])
     interior = (float(ys[0]) + 0.25 * span, float(ys[-1]) - 0.25 * span)
     y_in = np.arange(interior[0], interior[1] + 1e-9, step)
-    tol = 2.0 * max(k2_nk4_deviation(s, p, xs, y) for y in y_in)
+    e_in = [k2_nk4_deviation(s, p, xs, y) for y in y_in]
+    tol = 2.0 * max(e_in)
     prof_y, prof_e = [], []
-    y_prev, e_prev = float(y_in[-1]), k2_nk4_deviation(s, p, xs, float(y_in[-1]))
+    y_prev, e_prev = float(y_in[-1]), e_in[-1]
     limit = math.nan
     y = y_prev
     while y < y_stop:
