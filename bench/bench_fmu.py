@@ -25,7 +25,7 @@ from pathlib import Path
 import fmpy
 
 from codegen.build import build_fmus
-from orchestrator.paths import BUILD_DIR, REPO_ROOT, fmu_path
+from orchestrator.common.paths import BUILD_DIR, REPO_ROOT, fmu_path
 
 MODEL = "ExoskeletonPlant"
 

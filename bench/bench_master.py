@@ -8,8 +8,8 @@ examples/systems/plant_arm.toml) is run
    embedded integrators), the "Python master" the issue compares against.
 
 Then the scenario thesis.admittance_constant (plant ME + arm ME + GsLqrConstant CS at 1 ms,
-orchestrator/scenarios): its real-time factor in the native master (issue target >= 200x) with
-CVODE and the speed options (orchestrator.master.OPTIONS) all on and all off (the plain path:
+orchestrator/scenarios/library): its real-time factor in the native master (issue target >= 200x) with
+CVODE and the speed options (orchestrator.cosim.master.OPTIONS) all on and all off (the plain path:
 two event iterations and CVODE restarts per sample, CVODE's own Jacobian at each), and with
 the two Rosenbrock-W solvers (ROS34PW2 and the ode23s pair, the "auto" choice), side by side
 in the same run, with the solver counters per controller sample, and the
@@ -32,8 +32,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from orchestrator.master import ALL_OPTIONS, simulate
-from orchestrator.system import load_system
+from orchestrator.cosim.master import ALL_OPTIONS, simulate
+from orchestrator.cosim.system import load_system
 from tests.fmi_helpers import instance
 
 
@@ -84,8 +84,8 @@ def admittance(stop: float) -> None:
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    from orchestrator.scenario import load_scenario
-    from orchestrator.system import apply_overrides, build_system
+    from orchestrator.cosim.system import apply_overrides, build_system
+    from orchestrator.scenarios.definition import load_scenario
 
     sc = load_scenario("thesis.admittance_constant")
     raw = apply_overrides(sc.system_raw, [f"system.stop={stop}"])

@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_stability.py [--configs 2000] [--no-sweep]
 
 1. Classification speed: the same random configurations (boxes of thesis Eqs. 5.5/5.6) are
-   classified (a) by orchestrator.stability.Engine (stacked matrices, batched eigenvalues) and
+   classified (a) by orchestrator.analysis.stability.Engine (stacked matrices, batched eigenvalues) and
    (b) point by point with python-control: ``control.ss(A, B, C, D)`` and ``.poles()`` on the
    engine's closed-loop matrices (continuous) / ``ss(..., dt=ts)`` (zoh, sampled).  The
    verdicts must agree; the ratio of configurations per second is printed (reported numbers,
@@ -31,9 +31,9 @@ from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from orchestrator import stability as st
-from orchestrator.paths import REPO_ROOT
-from orchestrator.sweep import run_sweep
+from orchestrator.analysis import stability as st
+from orchestrator.common.paths import REPO_ROOT
+from orchestrator.sweeps.sweep import run_sweep
 
 
 def configs(n: int, seed: int = 0) -> dict[str, np.ndarray]:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from orchestrator.paths import BUILD_DIR
+from orchestrator.common.paths import BUILD_DIR
 
 
 def _build_fmus(args: argparse.Namespace) -> int:
@@ -19,7 +19,7 @@ def _build_fmus(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from orchestrator import experiments
+    from orchestrator.interop import verification as experiments
 
     out = Path(args.out)
     print(f"exo demo: running the section 3.2.3 experiments into {out}")
@@ -37,10 +37,11 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"exo demo: figure {(out / 'section_3_2_3.png').resolve()}")
     if args.no_scenarios:
         return rc
-    from orchestrator.report import write_report
-    from orchestrator.scenario import run_many, scenario_files
+    from orchestrator.scenarios.definition import scenario_files
+    from orchestrator.scenarios.report import write_report
+    from orchestrator.scenarios.run import run_many
 
-    print("exo demo: running the scenario suite (orchestrator/scenarios)")
+    print("exo demo: running the scenario suite (orchestrator/scenarios/library)")
     docs = run_many(list(scenario_files()), out / "scenarios")
     for name, doc in docs.items():
         status = "ERROR" if "error" in doc else ", ".join(
@@ -57,7 +58,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _scenario_list(args: argparse.Namespace) -> int:
-    from orchestrator.scenario import load_scenario, scenario_files
+    from orchestrator.scenarios.definition import load_scenario, scenario_files
 
     for name in scenario_files():
         sc = load_scenario(name)
@@ -67,7 +68,8 @@ def _scenario_list(args: argparse.Namespace) -> int:
 
 
 def _scenario_run(args: argparse.Namespace) -> int:
-    from orchestrator.scenario import run_many, scenario_files
+    from orchestrator.scenarios.definition import scenario_files
+    from orchestrator.scenarios.run import run_many
 
     if args.all == bool(args.names):
         raise ValueError("exo scenario run: give scenario names or --all (not both)")
@@ -96,7 +98,7 @@ def _scenario_run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from orchestrator.report import write_report
+    from orchestrator.scenarios.report import write_report
 
     results = Path(args.results)
     path = write_report(results, Path(args.out) if args.out else None)
@@ -105,14 +107,14 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _build_native(args: argparse.Namespace) -> int:
-    from orchestrator.master import build_native
+    from orchestrator.cosim.master import build_native
 
     print(build_native(force=args.force))
     return 0
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from orchestrator.master import run_system
+    from orchestrator.cosim.master import run_system
 
     out = Path(args.out) if args.out else BUILD_DIR / "simulate" / Path(args.system).stem
     result, metrics = run_system(args.system, out, args.set)
@@ -123,7 +125,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _telemetry_record(args: argparse.Namespace) -> int:
-    from orchestrator import telemetry
+    from orchestrator.hardware import telemetry
 
     commands = []
     for spec in args.command or []:
@@ -139,7 +141,7 @@ def _telemetry_record(args: argparse.Namespace) -> int:
 
 
 def _pil(args: argparse.Namespace) -> int:
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     out = Path(args.out)
     if args.trace:
@@ -161,7 +163,7 @@ def _pil(args: argparse.Namespace) -> int:
 
 
 def _grid_list(args: argparse.Namespace) -> int:
-    from orchestrator.stability_grid import find_grid, grid_files
+    from orchestrator.analysis.grid import find_grid, grid_files
 
     for name, path in grid_files().items():
         g = find_grid(str(path))
@@ -170,7 +172,7 @@ def _grid_list(args: argparse.Namespace) -> int:
 
 
 def _grid_run(args: argparse.Namespace) -> int:
-    from orchestrator.stability_grid import run_grid
+    from orchestrator.analysis.grid import run_grid
 
     res = run_grid(args.name, Path(args.out) if args.out else None, progress=True)
     m = res["metrics"]
@@ -183,7 +185,7 @@ def _grid_run(args: argparse.Namespace) -> int:
 
 
 def _ssp_export(args: argparse.Namespace) -> int:
-    from orchestrator.ssp import export_ssp
+    from orchestrator.interop.ssp import export_ssp
 
     res = export_ssp(args.system, out=args.out, overrides=args.set, run=args.run,
                      parameter_files=args.ssv)
@@ -197,7 +199,7 @@ def _ssp_export(args: argparse.Namespace) -> int:
 
 
 def _sweep_run(args: argparse.Namespace) -> int:
-    from orchestrator.sweep import run_sweep
+    from orchestrator.sweeps.sweep import run_sweep
 
     summary = run_sweep(args.spec, Path(args.out) if args.out else None, workers=args.workers,
                         scheduler=args.scheduler, retry_failed=args.retry_failed)
@@ -230,7 +232,7 @@ def make_parser() -> argparse.ArgumentParser:
                      help="override FMU.PARAMETER=VALUE or system.KEY=VALUE (repeatable)")
     sim.set_defaults(func=_simulate)
 
-    scen = sub.add_parser("scenario", help="the seeds' experiments (orchestrator/scenarios)")
+    scen = sub.add_parser("scenario", help="the seeds' experiments (orchestrator/scenarios/library)")
     scen_sub = scen.add_subparsers(dest="what", required=True)
     scen_list = scen_sub.add_parser("list", help="list the scenarios")
     scen_list.set_defaults(func=_scenario_list)
@@ -282,7 +284,7 @@ def make_parser() -> argparse.ArgumentParser:
     pil_p.add_argument("--cost-every", type=int, default=10, help="count the cost of every n-th step")
     pil_p.add_argument("--out", default=str(BUILD_DIR / "pil"), help="output directory")
     pil_p.set_defaults(func=_pil)
-    grid = sub.add_parser("grid", help="linear stability grids (orchestrator/grids)")
+    grid = sub.add_parser("grid", help="linear stability grids (orchestrator/analysis/grids)")
     grid_sub = grid.add_subparsers(dest="what", required=True)
     grid_list = grid_sub.add_parser("list", help="list the named grids")
     grid_list.set_defaults(func=_grid_list)
@@ -309,7 +311,7 @@ def make_parser() -> argparse.ArgumentParser:
     ssp = sub.add_parser("ssp", help="SSP 1.0 (System Structure and Parameterization)")
     ssp_sub = ssp.add_subparsers(dest="what", required=True)
     ssp_exp = ssp_sub.add_parser("export", help="write a system or scenario as an .ssp "
-                                 "archive (orchestrator/ssp.py)")
+                                 "archive (orchestrator/interop/ssp.py)")
     ssp_exp.add_argument("system", help="system file, scenario file or scenario name")
     ssp_exp.add_argument("--out", default=None, help="archive (default build/ssp/<system>.ssp)")
     ssp_exp.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",

@@ -1,5 +1,5 @@
 """Test-side wrapper of the control library: firmware/control compiled for the host by
-orchestrator.firmware_build.build_control_library (the flags of
+orchestrator.common.control_lib.build_control_library (the flags of
 docs/architecture.md, contract 3 plus -fPIC -shared) with a layout shim, and loaded through
 ctypes.
 
@@ -14,7 +14,7 @@ import os
 from functools import cache
 from pathlib import Path
 
-from orchestrator import firmware_build as fb
+from orchestrator.common import control_lib as fb
 
 REPO = Path(__file__).resolve().parent.parent
 CONTROL = REPO / "firmware" / "control"
@@ -224,7 +224,7 @@ def compiler() -> str:
 @cache
 def build() -> Path:
     """Generates the gain-set headers and compiles the library with the layout shim (one host
-    build helper: orchestrator.firmware_build.build_control_library); returns the .so path."""
+    build helper: orchestrator.common.control_lib.build_control_library); returns the .so path."""
     OUT.mkdir(parents=True, exist_ok=True)
     shim = OUT / "layout_shim.c"
     text = _shim_source()

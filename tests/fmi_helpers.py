@@ -25,7 +25,7 @@ from fmpy.fmi2 import (
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
 
-from orchestrator.paths import fmu_path
+from orchestrator.common.paths import fmu_path
 
 # FMI 2.0 logging.  FMPy's native proxy (which formats the C varargs) keeps ONE Python target
 # for the whole process, re-pointed by every addLoggerProxy call, so a target that is freed

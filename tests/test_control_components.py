@@ -230,7 +230,7 @@ def test_gains_clamp_outside_the_domain() -> None:
     assert lib.gainsched_eval_gains(ptr, 50.0, 0.5, K) == 1
     lib.gainsched_eval_gains(ptr, 9.3, 1.596, Kc)
     assert list(K) == list(Kc)
-    # above the fitted stiffness range (16.4 N m/rad, codegen/GAIN_DESIGN.md) the gains are
+    # above the fitted stiffness range (16.4 N m/rad, orchestrator/analysis/GAIN_DESIGN.md) the gains are
     # those at its edge, not the extrapolated polynomials (K2 ~ 7e3 A/rad at 39 N m/rad)
     assert lib.gainsched_eval_gains(ptr, 1.0, 39.0, K) == 1
     lib.gainsched_eval_gains(ptr, 1.0, 16.4, Kc)

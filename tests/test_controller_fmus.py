@@ -534,7 +534,7 @@ def test_manifest_starts_equal_the_library_presets() -> None:
     from the C: the two places cannot drift apart."""
     import tomllib
 
-    from orchestrator.firmware_build import struct_defaults
+    from orchestrator.common.control_lib import struct_defaults
 
     fields = ("M_a", "B_a", "G_a", "advantage", "tau_pay_hand")
     checked = 0

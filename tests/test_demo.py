@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from orchestrator import experiments
-from orchestrator.results import read_config
+from orchestrator.common.results import read_config
+from orchestrator.interop import verification as experiments
 
 
 def test_section_3_2_3_experiments_write_results(tmp_path: Path) -> None:

@@ -7,7 +7,8 @@ import subprocess
 
 import pytest
 
-from orchestrator import firmware_build as fb
+from orchestrator.common import control_lib as fb
+from orchestrator.hardware import firmware as fw
 from tests.toolchain import require_arm_toolchain
 
 
@@ -18,7 +19,7 @@ def _arm_toolchain() -> None:
 
 @pytest.fixture(scope="module")
 def elfs():
-    return fb.build_firmware()
+    return fw.build_firmware()
 
 
 def _size(elf):

@@ -14,7 +14,7 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from orchestrator.paths import MODELS_DIR, fmu_path
+from orchestrator.common.paths import MODELS_DIR, fmu_path
 from tests.cases import EXCITE
 from tests.fmi_helpers import Instance, instance
 

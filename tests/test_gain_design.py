@@ -1,4 +1,4 @@
-"""The project's gain design (codegen/gain_design.py), the closed-loop stability of both gain sets
+"""The project's gain design (orchestrator/analysis/gain_design.py), the closed-loop stability of both gain sets
 (firmware/control/gainsets) on the linear model of thesis Eq. 4.3 and on the plant FMU's own
 linearisation, and how the Appendix B set relates to an LQR on the corrected plant (issue 12)."""
 
@@ -17,9 +17,9 @@ import pytest
 import scipy.linalg as sla
 from fmpy import extract
 
-from codegen import gain_design as gd
 from codegen.gains import GainSet, load_gainset
-from orchestrator.paths import fmu_path
+from orchestrator.analysis import gain_design as gd
+from orchestrator.common.paths import fmu_path
 from tests.fmi_helpers import Instance
 
 REPO = Path(__file__).resolve().parent.parent
@@ -158,7 +158,7 @@ def test_project_gainset_matches_a_fresh_design(design: gd.Design,
     tolerance that keeps every closed-loop eigenvalue within 0.1 % (gain_design.compare_gainset);
     a different LAPACK's rounding passes, a stale file does not (next test)."""
     problems = gd.compare_gainset(gainset("project_lqr"), design, plant)
-    assert not problems, ("project_lqr.toml is stale: run python -m codegen.gain_design\n"
+    assert not problems, ("project_lqr.toml is stale: run python -m orchestrator.analysis.gain_design\n"
                           + "\n".join(problems))
 
 
@@ -395,7 +395,7 @@ def test_appendix_b_stabilises_every_fmu_linearisation_in_its_domain(
     assert unstable_old >= 5 and worst_old > 0.5
 
 
-# ---- how close an LQR comes to Appendix B (codegen/GAIN_DESIGN.md) -----------------------------
+# ---- how close an LQR comes to Appendix B (orchestrator/analysis/GAIN_DESIGN.md) -----------------------------
 
 def test_appendix_b_is_close_to_an_lqr_on_the_corrected_plant(plant: gd.PlantParameters) -> None:
     """Median relative error over the 280-point grid: 4.9 % for beta = 1/(eta_wg n^2)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
 
-from orchestrator.paths import MODELS_DIR, fmu_path
+from orchestrator.common.paths import MODELS_DIR, fmu_path
 from tests.cases import EXCITE
 
 libcosimpy = pytest.importorskip("libcosimpy", reason="libcosimpy is a test dependency")

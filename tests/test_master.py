@@ -21,9 +21,9 @@ import pytest
 import scipy.linalg
 
 from codegen.build import build_fmus
-from orchestrator.master import MasterError, simulate
-from orchestrator.signals import NoiseSpec, band_limited_noise, signal_table
-from orchestrator.system import SystemDescriptionError, build_system
+from orchestrator.cosim.master import MasterError, simulate
+from orchestrator.cosim.signals import NoiseSpec, band_limited_noise, signal_table
+from orchestrator.cosim.system import SystemDescriptionError, build_system
 from tests.fmi_helpers import instance
 from tests.test_codegen import write_manifest
 
@@ -120,7 +120,7 @@ SOLVERS = ["cvode", "ros34pw2", "ros23"]
 GLOBAL_TOL = {"cvode": 1e-7, "ros34pw2": 1e-7, "ros23": 5e-7}
 
 
-# FMI versions of the two FMUs: both 2.0, both 3.0 (through orchestrator/native/fmi3_adapter.c)
+# FMI versions of the two FMUs: both 2.0, both 3.0 (through orchestrator/cosim/native/fmi3_adapter.c)
 # and one of each in the same system
 VERSIONS = [("", ""), ("3", "3"), ("", "3")]
 
@@ -327,8 +327,8 @@ def test_fmi3_scenario_equals_fmi2_bit_for_bit() -> None:
     2.0 builds: the adapter passes values, events and steps through unchanged."""
     import copy
 
-    from orchestrator.scenario import load_scenario
-    from orchestrator.system import apply_overrides
+    from orchestrator.cosim.system import apply_overrides
+    from orchestrator.scenarios.definition import load_scenario
 
     sc = load_scenario("thesis.admittance_constant")
     runs = {}
@@ -349,7 +349,7 @@ def test_variables_the_master_cannot_exchange_are_named(monkeypatch: pytest.Monk
                                                         ) -> None:
     """An FMI 3.0 variable of another type (here the arm's tau_act read as Float32) or an
     array variable is refused at loading, naming the variable and what is supported."""
-    import orchestrator.system as system_mod
+    import orchestrator.cosim.system as system_mod
 
     real_read = system_mod.read_model_description
 
@@ -468,7 +468,7 @@ def test_algebraic_loop_lists_its_variables(test_fmus: dict) -> None:
 
 def test_cli_simulate_writes_results(tmp_path: Path) -> None:
     from orchestrator.cli import main
-    from orchestrator.results import read_config
+    from orchestrator.common.results import read_config
 
     system = Path(__file__).resolve().parents[1] / "examples" / "systems" / "plant_arm.toml"
     out = tmp_path / "run"

@@ -6,7 +6,7 @@
   two: the discrete closed form x_{k+1} = Ad x_k + Bd u_k with the reference switching at
   the first sample at or after the change;
 - the loader's errors for bad events (fixed parameter, input, time outside the run, ...);
-- the speed options (orchestrator.master.OPTIONS) against the same closed forms, each option
+- the speed options (orchestrator.cosim.master.OPTIONS) against the same closed forms, each option
   alone and all together, and their counters (CVODE): one solver restart per changed sample
   at most, none when the controller's output does not change, Jacobians reused; with the
   Rosenbrock-W solvers no event iteration after a sample that changed only continuous
@@ -26,8 +26,8 @@ import pytest
 import scipy.linalg
 
 from codegen.build import build_fmus
-from orchestrator.master import ALL_OPTIONS, OPTIONS, simulate
-from orchestrator.system import SystemDescriptionError, build_system
+from orchestrator.cosim.master import ALL_OPTIONS, OPTIONS, simulate
+from orchestrator.cosim.system import SystemDescriptionError, build_system
 from tests.test_codegen import write_manifest
 from tests.test_master import GAIN_C, LIN_C, _real
 
@@ -142,7 +142,7 @@ def test_two_changes_in_order_and_cli_config(fmus: dict) -> None:
                      -1.0 / a + (x1 + 1.0 / a) * np.exp(-a * (t - 0.25))],
                     2.0 / a + (x2 - 2.0 / a) * np.exp(-a * (t - 0.7)))
     np.testing.assert_allclose(res["P.x"], ref, atol=1e-8)
-    from orchestrator.master import run_config
+    from orchestrator.cosim.master import run_config
     cfg = run_config(system)
     assert cfg["events"] == [{"time": 0.25, "set": "P.c", "value": -1.0},
                              {"time": 0.7, "set": "P.c", "value": 2.0}]
@@ -317,8 +317,8 @@ def test_payload_change_of_the_exoskeleton_plant() -> None:
     """thesis.admittance_adaptive's event: M_payload (tunable) 4 kg -> 2 kg at 20 s; on a
     short run of the plant alone the payload gravity torque follows
     tau_pay = (M l_M + m_p l_p) g sin(theta_p) (section 3.2) with M switching at exactly t."""
-    from orchestrator.scenario import load_scenario
-    from orchestrator.system import Ref
+    from orchestrator.cosim.system import Ref
+    from orchestrator.scenarios.definition import load_scenario
 
     sc = load_scenario("thesis.admittance_adaptive")
     system = build_system(sc.system_raw)

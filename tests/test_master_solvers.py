@@ -1,4 +1,4 @@
-"""The native master's one-step Rosenbrock-W solvers (orchestrator/native/rosw.c).
+"""The native master's one-step Rosenbrock-W solvers (orchestrator/cosim/native/rosw.c).
 
 - the coefficients in rosw.c satisfy the order conditions of W-methods (Hairer & Wanner,
   Solving ODEs II, IV.7: the Jacobian in W may be any matrix) to order 3 for ROS34PW2 (the 8
@@ -26,13 +26,12 @@ import numpy as np
 import pytest
 
 from codegen.build import build_fmus
-from orchestrator.master import MasterError, simulate
-from orchestrator.paths import REPO_ROOT
-from orchestrator.system import SystemDescriptionError, build_system
+from orchestrator.cosim.master import NATIVE_SRC, MasterError, simulate
+from orchestrator.cosim.system import SystemDescriptionError, build_system
 from tests.test_codegen import write_manifest
 from tests.test_master import _real
 
-ROSW_C = REPO_ROOT / "orchestrator" / "native" / "rosw.c"
+ROSW_C = NATIVE_SRC.parent / "rosw.c"
 
 
 def _c_array(name: str, text: str) -> np.ndarray:

@@ -21,7 +21,7 @@ from fmpy import simulate_fmu
 from modelica.sim import causalize, flatten, simulate
 from scipy.integrate import solve_ivp
 
-from orchestrator.paths import fmu_path
+from orchestrator.common.paths import fmu_path
 from tests.fmi_helpers import instance
 from tests.test_modelica_library import _tools
 
@@ -74,7 +74,7 @@ def assert_close(mo: np.ndarray, fmu: np.ndarray, what: str,
 # ---- exoskeleton plant: thesis section 3.2.3 ------------------------------------------------
 
 PLANT_CASES = {
-    # example: (stop, FMU start values) - the same as orchestrator/experiments.py
+    # example: (stop, FMU start values) - the same as orchestrator/interop/verification.py
     "FreeVibrationM0": (3.0, {"M_payload": 0.0, "init_mode": 0, "theta_m": 0.0,
                               "theta_p": 0.4}),
     "FreeVibrationM1_1": (3.0, {"M_payload": 1.1, "init_mode": 0, "theta_m": 0.0,

@@ -16,7 +16,7 @@ from fmpy import read_model_description
 from modelica.ir import nodes as ir
 from modelica.sim import causalize, flatten
 
-from orchestrator.paths import fmu_path
+from orchestrator.common.paths import fmu_path
 
 REPO = Path(__file__).resolve().parent.parent
 PKG = REPO / "modelica" / "ExoVSA"

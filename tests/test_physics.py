@@ -12,7 +12,7 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-from orchestrator.paths import fmu_path
+from orchestrator.common.paths import fmu_path
 from tests import reference as ref
 from tests.fmi_helpers import evaluate, instance
 

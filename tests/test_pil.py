@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from orchestrator import firmware_build as fb
+from orchestrator.common import control_lib as fb
+from orchestrator.hardware import firmware as fw
 from tests.toolchain import require_arm_toolchain
 
 
@@ -15,9 +16,9 @@ def _arm_toolchain() -> None:
 
 @pytest.fixture(scope="module")
 def arm():
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
-    elf = fb.build_firmware()[0]
+    elf = fw.build_firmware()[0]
     return pil.ArmTarget(elf)
 
 
@@ -25,7 +26,7 @@ def test_instruction_count_matches_a_per_instruction_hook(arm):
     """The block-based counter against an independent per-instruction count (UC_HOOK_CODE)."""
     import unicorn
 
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     p = pil.Params(mode=0)
     arm.write(pil.SCRATCH, p)
@@ -57,7 +58,7 @@ def test_instruction_count_matches_a_per_instruction_hook(arm):
 def test_pil_matches_host_build_and_reports_budget(arm, tmp_path):
     import json
 
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     host = pil.HostTarget()
     trace = pil.generated_trace(120, seed=3)
@@ -88,7 +89,7 @@ def test_per_function_profile_adds_up_to_the_step_cost(arm):
     """The per-function breakdown (ELF symbol ranges) partitions the cycles that the totals
     count: its sum equals the summed step and ISR costs; the telemetry framing shows up only
     in the ISR, the EKF only in EKF mode, and calls to the soft-float multiply are counted."""
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     host = pil.HostTarget()
     assert arm.function_at(arm.sym("due_control_step") & ~1) == "due_control_step"
@@ -112,7 +113,7 @@ def test_per_function_profile_adds_up_to_the_step_cost(arm):
 # ---- the controller FMUs on a trace recorded from a co-simulation -----------------------------
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     path = pil.record_trace(tmp_path_factory.mktemp("pil_trace"), steps=300)
     return pil.trace_from_results(path)
@@ -126,8 +127,8 @@ def test_mode_table_is_read_from_the_firmware_and_the_fmus(arm):
     import numpy as np
     from fmpy import read_model_description
 
-    from orchestrator import pil
-    from orchestrator.paths import fmu_path
+    from orchestrator.common.paths import fmu_path
+    from orchestrator.hardware import pil
 
     table = pil.mode_table(arm)
     assert len(table) == arm.call("due_control_mode_count", measure=False)[0] == 8
@@ -156,7 +157,7 @@ def test_arm_step_equals_the_controller_fmu_on_a_recorded_trace(arm, recorded):
     own default is the library's 1, every sample)."""
     import numpy as np
 
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     assert recorded.interval == pytest.approx(1e-3, rel=1e-9)
     assert len(recorded) == 300
@@ -185,7 +186,7 @@ def test_recorded_trace_errors(tmp_path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     with pytest.raises(ValueError, match="at least 2 samples"):
         pil.record_trace(tmp_path, steps=1)
@@ -206,7 +207,7 @@ def test_every_controller_parameter_reaches_the_pil_comparison():
     import tomllib
     from pathlib import Path
 
-    from orchestrator import pil
+    from orchestrator.hardware import pil
 
     root = Path(__file__).resolve().parent.parent / "firmware" / "controllers"
     names = set()

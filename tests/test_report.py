@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.report import write_report
-from orchestrator.scenario import run_scenario
+from orchestrator.scenarios.report import write_report
+from orchestrator.scenarios.run import run_scenario
 
 
 def test_report_lists_metrics_figures_and_failures(tmp_path: Path) -> None:

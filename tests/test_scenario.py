@@ -1,4 +1,4 @@
-"""Scenarios (orchestrator/scenario.py): loader errors, metrics against independent references,
+"""Scenarios (orchestrator/scenarios/definition.py): loader errors, metrics against independent references,
 and the regression of the fast scenarios (tolerances justified per test)."""
 
 from __future__ import annotations
@@ -10,17 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.metrics import chirp_bandwidth
-from orchestrator.scenario import (
+from orchestrator.scenarios.definition import SCENARIO_DIR as SC_DIR
+from orchestrator.scenarios.definition import (
     ScenarioError,
     build_scenario,
     evaluate,
     load_scenario,
-    run_scenario,
     scenario_files,
 )
-
-SC_DIR = Path(__file__).resolve().parent.parent / "orchestrator" / "scenarios"
+from orchestrator.scenarios.metrics import chirp_bandwidth
+from orchestrator.scenarios.run import run_scenario
 
 
 def _raw(name: str) -> dict:
@@ -210,7 +209,7 @@ def test_cli_single_scenario_by_path_keeps_the_file_and_the_out_directory(tmp_pa
     import shutil
 
     from orchestrator.cli import main
-    from orchestrator.scenario import scenario_files
+    from orchestrator.scenarios.definition import scenario_files
 
     src = tmp_path / "mine.toml"
     shutil.copy(scenario_files()["thesis.sensorless_torque"], src)

@@ -14,7 +14,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from orchestrator.scenario import load_scenario, run_scenario
+from orchestrator.scenarios.definition import load_scenario
+from orchestrator.scenarios.run import run_scenario
 
 G = 9.82          # Table 3.4
 L_P, L_M = 0.2, 0.185

@@ -1,4 +1,4 @@
-"""Scenario figures (orchestrator/scenario_plots.py): what a reviewer must read at a glance,
+"""Scenario figures (orchestrator/scenarios/plots.py): what a reviewer must read at a glance,
 checked on the drawn matplotlib objects of synthetic series whose answers are known."""
 
 from __future__ import annotations
@@ -9,8 +9,9 @@ import matplotlib
 import numpy as np
 import pytest
 
-from orchestrator.scenario import MetricSpec, Scenario
-from orchestrator.scenario_plots import check_plot, fault_latch, scenario_figures, split_curves
+from orchestrator.scenarios.definition import MetricSpec, Scenario
+from orchestrator.scenarios.definition import check_plot
+from orchestrator.scenarios.plots import fault_latch, scenario_figures, split_curves
 
 
 def _scenario(metrics: list[MetricSpec], plots: list[dict]) -> Scenario:

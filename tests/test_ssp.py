@@ -1,4 +1,4 @@
-"""SSP 1.0 export (orchestrator/ssp.py) checked by other tools:
+"""SSP 1.0 export (orchestrator/interop/ssp.py) checked by other tools:
 
 1. the SystemStructure.ssd validates against the SSP 1.0 XML schemas that ship with FMPy
    (fmpy/ssp/schema: SystemStructureDescription.xsd; the inline parameter sets and the .ssv
@@ -26,11 +26,11 @@ from fmpy import read_model_description
 from lxml import etree
 
 from orchestrator.cli import main
-from orchestrator.master import simulate
-from orchestrator.paths import FMU_DIR, REPO_ROOT
-from orchestrator.scenario import scenario_files
-from orchestrator.ssp import SspExportError, export_ssp
-from orchestrator.system import SystemDescriptionError, build_system
+from orchestrator.common.paths import FMU_DIR, REPO_ROOT
+from orchestrator.cosim.master import simulate
+from orchestrator.cosim.system import SystemDescriptionError, build_system
+from orchestrator.interop.ssp import SspExportError, export_ssp
+from orchestrator.scenarios.definition import SCENARIO_DIR, scenario_files
 
 SCHEMA_DIR = Path(fmpy.__file__).parent / "ssp" / "schema"
 SSD_XSD = SCHEMA_DIR / "SystemStructureDescription.xsd"
@@ -186,7 +186,7 @@ def test_signals_noise_and_events_are_reported(tmp_path: Path) -> None:
     assert [e.get("name") for e in listed] == ["arm.tau_h"]
 
     # a scenario with noise and one with a scheduled parameter change
-    scen = tomllib.loads((REPO_ROOT / "orchestrator" / "scenarios" /
+    scen = tomllib.loads((SCENARIO_DIR /
                           "thesis.gslqr_robustness_m0.toml").read_text())
     res = export_ssp("thesis.gslqr_robustness_m0", out=tmp_path / "g.ssp")
     assert {str(r) for r in res.dropped_noise} == {n["to"] for n in scen["noise"]}
@@ -210,7 +210,7 @@ def test_scenario_run_sets_its_values(tmp_path: Path) -> None:
     """A scenario's [[runs]] entry: its `set` assignments land in the parameter set."""
     from fmpy.ssp.ssd import read_ssd
 
-    raw = tomllib.loads((REPO_ROOT / "orchestrator" / "scenarios" /
+    raw = tomllib.loads((SCENARIO_DIR /
                          "thesis.robot_compensation.toml").read_text())
     for run in raw["runs"]:
         res = export_ssp("thesis.robot_compensation", out=tmp_path / f"{run['name']}.ssp",

@@ -1,4 +1,4 @@
-"""Stability engine (orchestrator/stability.py) against independent references.
+"""Stability engine (orchestrator/analysis/stability.py) against independent references.
 
 * plant: thesis Eq. 4.3 written out here from Table 3.4 (not from the FMU);
 * continuous loop: the descriptor form of Eqs. 5.2-5.4 + Eq. 3.34 (human inertia kept on the
@@ -23,8 +23,8 @@ import scipy.linalg
 import scipy.signal
 
 from codegen import gains
-from orchestrator import stability as st
-from orchestrator.stability_grid import load_grid, run_grid
+from orchestrator.analysis import stability as st
+from orchestrator.analysis.grid import load_grid, run_grid
 from tests import control_lib as cl
 
 # Table 3.4 and Appendix C values, written here independently of the FMU and the C

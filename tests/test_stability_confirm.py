@@ -1,4 +1,4 @@
-"""Nonlinear confirmation (orchestrator/stability_confirm.py): the growth verdict on analytic
+"""Nonlinear confirmation (orchestrator/analysis/confirm.py): the growth verdict on analytic
 signals, and co-simulated grid points against the linear engine's eigenvalues."""
 
 from __future__ import annotations
@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator import stability as st
-from orchestrator import stability_confirm as sc
+from orchestrator.analysis import confirm as sc
+from orchestrator.analysis import stability as st
 
 
 def test_growth_verdict_on_analytic_signals() -> None:
@@ -55,7 +55,7 @@ def test_scheme_parameter_maps_follow_the_fmus() -> None:
     payload torque (M l_M + m_p l_p) g (Eq. 3.14, Table 3.4 l_M = 0.185 m); human_payload gives
     the controller tau_pay_hand = M g l (Eq. 5.11) and the arm a hand load whose stiffness
     m_hand_load g FA (FA = 0.146 * 1.75 m, Table 3.5) is the same M g l (Eq. 5.15)."""
-    from orchestrator.system import load_system
+    from orchestrator.cosim.system import load_system
 
     s = load_system(sc.SYSTEMS["adaptive"])
     ov = dict(o.split("=") for o in sc.system_overrides("adaptive", {"M": 2.0, "advantage": 0.5}, s))

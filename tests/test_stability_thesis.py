@@ -1,4 +1,4 @@
-"""The thesis-equation reproduction (orchestrator/stability_thesis.py) against Eq. 5.3 written out
+"""The thesis-equation reproduction (orchestrator/analysis/thesis_matrices.py) against Eq. 5.3 written out
 here, the FMU-based engine, and the low-level loop of Eq. 4.3 re-derived in the test."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from codegen import gains
-from orchestrator import stability as st
-from orchestrator import stability_thesis as th
+from orchestrator.analysis import stability as st
+from orchestrator.analysis import thesis_matrices as th
 
 # Table 3.4 / Appendix C values, typed here independently of the manifest
 N, J_TOT, B_M, B_VSM, ETA_WG, ETA_G = 270.0, 1.5702e-6, 1.86e-5, 0.012, 0.19, 0.65

@@ -1,4 +1,4 @@
-"""Sweeps (orchestrator/sweep.py): axes and sampling, local pool vs Dask LocalCluster, failed runs
+"""Sweeps (orchestrator/sweeps/sweep.py): axes and sampling, local pool vs Dask LocalCluster, failed runs
 recorded, a sweep killed mid-way and rerun completes with no duplicate and no missing row, and
 a real system sweep through the co-simulation master."""
 
@@ -17,8 +17,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from orchestrator import sweep as sw
-from orchestrator.paths import REPO_ROOT
+from orchestrator.common.paths import REPO_ROOT
+from orchestrator.sweeps import sweep as sw
 
 EXO = Path(sys.executable).parent / "exo"
 
@@ -240,7 +240,7 @@ def test_shipped_sweep_loads() -> None:
 def test_scenario_sweep_runs_the_scenario_with_the_overrides(tmp_path: Path) -> None:
     """A sweep over a scenario: each row holds the scenario's own metrics for its
     parameters, equal to `exo scenario run NAME --set ...` of the same configuration."""
-    from orchestrator.scenario import run_scenario
+    from orchestrator.scenarios.run import run_scenario
 
     body = """
 [sweep]

@@ -13,8 +13,8 @@ import time
 
 import pytest
 
-from orchestrator import telemetry as tm
-from orchestrator.firmware_build import build_host_library
+from orchestrator.common.control_lib import build_host_library
+from orchestrator.hardware import telemetry as tm
 
 # COBS examples of Cheshire and Baker's encoding (as tabulated in the COBS literature).
 COBS_VECTORS = [

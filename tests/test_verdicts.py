@@ -1,4 +1,4 @@
-"""Honest verdicts (orchestrator/scenario.py compare, the loader's rule, the report) and the
+"""Honest verdicts (orchestrator/scenarios/definition.py compare, the loader's rule, the report) and the
 chirp bandwidth reading (orchestrator/metrics.chirp_bandwidth) against analytic systems.
 
 Every verdict here is shown to fail: a value outside the tolerance, a value of the opposite
@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.metrics import chirp_bandwidth
-from orchestrator.scenario import MetricSpec, ScenarioError, build_scenario, compare, run_scenario
-
-SC_DIR = Path(__file__).resolve().parent.parent / "orchestrator" / "scenarios"
+from orchestrator.scenarios.definition import SCENARIO_DIR as SC_DIR
+from orchestrator.scenarios.definition import MetricSpec, ScenarioError, build_scenario
+from orchestrator.scenarios.evaluation import compare
+from orchestrator.scenarios.metrics import chirp_bandwidth
+from orchestrator.scenarios.run import run_scenario
 
 
 def _raw(name: str) -> dict:
@@ -143,7 +144,7 @@ def test_the_loader_refuses_verdicts_that_hide_a_sign_or_lack_a_reason() -> None
 def test_every_shipped_agreement_states_its_reason() -> None:
     """The rule applied to every scenario file: each 'agree' says why (the loader refuses it
     otherwise) and none combines 'absolute' with a verdict."""
-    from orchestrator.scenario import load_scenario, scenario_files
+    from orchestrator.scenarios.definition import load_scenario, scenario_files
 
     n = 0
     for name in scenario_files():
@@ -183,7 +184,7 @@ def test_a_run_that_breaks_its_requirement_shows_fail_in_metrics_json(broken) ->
 
 
 def test_the_report_marks_the_failing_verdicts(broken, tmp_path: Path) -> None:
-    from orchestrator.report import write_report
+    from orchestrator.scenarios.report import write_report
 
     root, _ = broken
     text = write_report(root, tmp_path / "site").read_text()
@@ -197,7 +198,7 @@ def test_the_report_marks_the_failing_verdicts(broken, tmp_path: Path) -> None:
 
 def test_the_report_says_no_seed_value_and_not_reached(tmp_path: Path) -> None:
     """Rows written by compare() for a figure-only seed and a chirp that ended before -3 dB."""
-    from orchestrator.report import write_report
+    from orchestrator.scenarios.report import write_report
 
     rows = [compare(_spec(key="adv", seed_text="Fig. 5.7 (no number)"), 0.1),
             compare(_spec(key="bw", kind="chirp_bandwidth", unit="rad/s",
@@ -312,7 +313,7 @@ def test_chirp_bandwidth_thesis_rule_takes_the_smallest_maximum_above_3db() -> N
 def test_metrics_json_is_strict_json_with_null_for_a_missing_value(tmp_path: Path) -> None:
     """A bandwidth that was not reached is NaN in Python; metrics.json holds null (strict JSON,
     no NaN token) and the row's status says why."""
-    from orchestrator.scenario import _finite_or_null
+    from orchestrator.scenarios.run import _finite_or_null
 
     row = compare(_spec(kind="chirp_bandwidth"), float("nan"), {"status": "not reached"})
     text = json.dumps(_finite_or_null({"rows": [row], "x": [math.inf, 1.0]}), allow_nan=False)

@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from orchestrator import firmware_build as fb
+from orchestrator.hardware import firmware as fw
 
 MISSING = ("arm-none-eabi-gcc is not installed (tools/setup.sh installs gcc-arm-none-eabi "
            "from tools/apt-packages.txt)")
@@ -16,7 +16,7 @@ MISSING = ("arm-none-eabi-gcc is not installed (tools/setup.sh installs gcc-arm-
 
 def require_arm_toolchain() -> str:
     """Path of arm-none-eabi-gcc; fails under CI and skips elsewhere when it is missing."""
-    gcc = fb.arm_toolchain()
+    gcc = fw.arm_toolchain()
     if gcc is None:
         if os.environ.get("CI"):
             pytest.fail(f"CI: {MISSING}")

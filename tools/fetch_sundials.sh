@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# SUNDIALS CVODE for the co-simulation master's native loop (orchestrator/native/).
+# SUNDIALS CVODE for the co-simulation master's native loop (orchestrator/cosim/native/).
 # Debian's libsundials-dev carries the headers and the static libraries; the master links
 # libsundials_cvode.a statically (it contains the serial N_Vector, the dense matrix and
 # linear solver and the Newton solver), so none of the package's long dependency list is

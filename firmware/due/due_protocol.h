@@ -15,7 +15,7 @@
  * binary32.  The first payload byte is the frame type.
  *
  * The telemetry record layout is the X-macro DUE_PROTOCOL_TELEMETRY_FIELDS below: the one
- * declaration of the fields, which orchestrator/telemetry.py reads from this header.
+ * declaration of the fields, which orchestrator/hardware/telemetry.py reads from this header.
  * Format of each entry (kept one per line for that parser):
  *     X(name, type, unit, "description")     type in u8 u16 u32 i32 f32
  */

@@ -4,5 +4,5 @@ package Examples "Experiments: VSM curves, thesis section 3.2.3 (free vibrations
 an independent Modelica engine and compared with the corresponding FMU(s) run in FMPy with
 the same parameters and inputs (tests/test_modelica_equivalence.py). The release angle
 (0.4 rad) and durations of the section 3.2.3 experiments are assumptions (Fig. 3.8 only
-shows them), the same as orchestrator/experiments.py.</p></html>"));
+shows them), the same as orchestrator/interop/verification.py.</p></html>"));
 end Examples;

@@ -1,0 +1,373 @@
+"""The co-simulation master: configures the native inner loop and reads its results.
+
+:func:`simulate` takes a checked :class:`~orchestrator.cosim.system.System`, extracts its FMUs,
+builds (on demand) and loads ``build/native/master.so`` (``orchestrator/cosim/native/master.c``,
+SUNDIALS CVODE linked statically from ``build/sundials``), hands it the FMU binaries, start
+values, the value slots and input ports, the continuous schedule, the signal and noise tables
+and the time events, runs it and returns the recorded time series as a :class:`Result`.
+No Python runs inside the loop.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import fmpy
+import numpy as np
+
+from orchestrator.common.paths import BUILD_DIR, REPO_ROOT
+from orchestrator.cosim.system import Ref, System
+
+NATIVE_SRC = Path(__file__).resolve().parent / "native" / "master.c"
+NATIVE_SOURCES = (NATIVE_SRC, NATIVE_SRC.with_name("rosw.c"), NATIVE_SRC.with_name("rosw.h"),
+                  NATIVE_SRC.with_name("fmi3_adapter.c"), NATIVE_SRC.with_name("fmi_api.h"))
+NATIVE_DIR = BUILD_DIR / "native"
+SUNDIALS_DIR = BUILD_DIR / "sundials" / "usr"
+SUNDIALS_LIB = SUNDIALS_DIR / "lib" / "x86_64-linux-gnu" / "libsundials_cvode.a"
+FMI_HEADERS = Path(os.path.dirname(fmpy.__file__)) / "c-code"
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
+          "-Werror")
+
+_TYPE_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
+_MODE_CODE = {"zoh": 0, "linear": 1}
+STAT_NAMES = ("rows", "rhs_evaluations", "steps", "state_events", "step_events", "time_events",
+              "cs_steps", "solver_restarts", "root_evaluations", "final_time",
+              "jacobian_evaluations", "jacobian_reuses", "event_iterations", "parameter_changes",
+              "error_test_failures", "convergence_failures", "skipped_event_iterations")
+OPTIONS = {"state_slots": 1, "cache": 2, "merge_events": 4, "jacobian_cache": 8,
+           "initial_step": 16, "continuous_inputs": 32, "sampled_reads": 64}
+"""Speed options of the native loop (orchestrator/cosim/native/master.c, OPT_*); all on by
+default, ``simulate(..., options=0)`` runs the plain path (kept to measure against)."""
+ALL_OPTIONS = sum(OPTIONS.values())
+
+
+class MasterError(RuntimeError):
+    """The native loop stopped with an error (its message names the FMU and the time)."""
+
+
+def _build_inputs_hash(cc: str) -> str:
+    h = hashlib.sha256()
+    for src in NATIVE_SOURCES:
+        h.update(src.read_bytes())
+    h.update(" ".join(CFLAGS).encode())
+    h.update(str(SUNDIALS_LIB.stat().st_size).encode())
+    h.update(subprocess.run([cc, "--version"], capture_output=True, text=True, check=False).stdout.encode())
+    return h.hexdigest()
+
+
+def build_native(force: bool = False) -> Path:
+    """Compile ``build/native/master.so`` when its sources changed (or ``force``)."""
+    if not SUNDIALS_LIB.is_file():
+        script = REPO_ROOT / "tools" / "fetch_sundials.sh"
+        proc = subprocess.run(["bash", str(script)], capture_output=True, text=True, check=False)
+        if proc.returncode != 0 or not SUNDIALS_LIB.is_file():
+            raise MasterError(f"SUNDIALS is missing ({SUNDIALS_LIB}) and {script} failed:\n"
+                              f"{proc.stderr}")
+    cc = os.environ.get("CC", "cc")
+    out = NATIVE_DIR / "master.so"
+    stamp = NATIVE_DIR / "master.so.inputs"
+    want = _build_inputs_hash(cc)
+    if not force and out.is_file() and stamp.is_file() and stamp.read_text() == want:
+        return out
+    NATIVE_DIR.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=NATIVE_DIR, prefix=".master.", suffix=".so")
+    os.close(fd)
+    cmd = [cc, *CFLAGS, f"-I{SUNDIALS_DIR / 'include'}", f"-I{FMI_HEADERS}", *(str(p) for p in NATIVE_SOURCES if p.suffix == ".c"),
+           "-o", tmp, str(SUNDIALS_LIB), "-Wl,--exclude-libs,ALL", "-ldl", "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        Path(tmp).unlink(missing_ok=True)
+        raise MasterError(f"compiling the native master failed:\n$ {' '.join(cmd)}\n"
+                          f"{proc.stderr}")
+    os.replace(tmp, out)
+    stamp.write_text(want)
+    return out
+
+
+_LIB: ctypes.CDLL | None = None
+
+
+def _lib() -> ctypes.CDLL:
+    global _LIB
+    if _LIB is None:
+        lib = ctypes.CDLL(str(build_native()))
+        P, D, I, U, S = (ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_uint,
+                         ctypes.c_size_t)
+        C = ctypes.c_char_p
+        DP, IP = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+        sig = {
+            "exo_master_new": (P, []),
+            "exo_master_error": (C, [P]),
+            "exo_master_add_fmu": (I, [P, C, C, C, C, C, I, S, S, D]),
+            "exo_master_set_fmi_version": (I, [P, I, I]),
+            "exo_master_set_start": (I, [P, I, I, U, D]),
+            "exo_master_add_table": (I, [P, DP, DP, S, I]),
+            "exo_master_add_slot": (I, [P, I, I, U, I]),
+            "exo_master_add_param_event": (I, [P, D, I, I, U, D]),
+            "exo_master_set_options": (None, [P, I]),
+            "exo_master_set_solver": (I, [P, I]),
+            "exo_master_set_port_discrete": (I, [P, I]),
+            "exo_master_add_port": (I, [P, I, I, U, I, I, I]),
+            "exo_master_set_schedule": (I, [P, IP, S]),
+            "exo_master_add_record": (I, [P, I, I, U]),
+            "exo_master_set_event_times": (I, [P, DP, S]),
+            "exo_master_run": (I, [P, D, D, D, D, D, D, DP, S, DP]),
+            "exo_master_free": (None, [P]),
+        }
+        for name, (res, args) in sig.items():
+            fn = getattr(lib, name)
+            fn.restype = res
+            fn.argtypes = args
+        _LIB = lib
+    return _LIB
+
+
+@dataclass
+class Result:
+    """Recorded time series (``time`` and one column per recorded variable) and run data."""
+
+    time: np.ndarray
+    values: dict[str, np.ndarray]
+    stats: dict[str, float]
+    wall_time: float
+    config: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.time if name == "time" else self.values[name]
+
+    @property
+    def real_time_factor(self) -> float:
+        span = float(self.time[-1] - self.time[0]) if len(self.time) > 1 else 0.0
+        return span / self.wall_time if self.wall_time > 0 else float("inf")
+
+
+def _extract_runtime(fmu: Path, dest: Path) -> None:
+    """Unpack what running the FMU needs: ``binaries/`` (the shared library and any library
+    next to it) and ``resources/`` (its resource URI). Sources, documentation and the XML
+    (already read by the system loader) stay in the archive: unpacking the whole FMU was
+    most of a short run's set-up time. One copy per instance, so FMUs that keep globals run
+    as separate instances."""
+    with zipfile.ZipFile(fmu) as zf:
+        members = [n for n in zf.namelist() if n.startswith(("binaries/", "resources/"))]
+        zf.extractall(dest, members)
+    (dest / "resources").mkdir(parents=True, exist_ok=True)
+
+
+_PLATFORM = {"2": "linux64", "3": "x86_64-linux"}   # binaries/<platform>/ of FMI 2.0 / 3.0
+
+
+def _binary(unzipdir: Path, identifier: str, version: str = "2") -> Path:
+    path = unzipdir / "binaries" / _PLATFORM[version] / f"{identifier}.so"
+    if not path.is_file():
+        raise MasterError(f"{path} does not exist (the FMU has no {_PLATFORM[version]} "
+                          "binary)")
+    return path
+
+
+def _ptr(a: np.ndarray) -> Any:
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+SOLVER_CODES = {"cvode": 0, "ros34pw2": 1, "ros23": 2}
+SOLVER_METHODS = {
+    "cvode": "SUNDIALS CVODE BDF, Newton, dense direct, restarted at events",
+    "ros34pw2": "Rosenbrock-W ROS34PW2 (Rang & Angermann 2005, order 3(2)), lagged "
+                "difference-quotient Jacobian, dense LU with partial pivoting",
+    "ros23": "Rosenbrock-W pair of MATLAB's ode23s (Shampine & Reichelt 1997, order 2(3)), "
+             "lagged difference-quotient Jacobian, dense LU with partial pivoting",
+}
+
+
+def simulate(system: System, record: list[Ref] | None = None,
+             options: int = ALL_OPTIONS, solver: str | None = None) -> Result:
+    """Run ``system`` from its start to its stop time; record ``record`` (default: the
+    system's ``[record]`` list) every ``output_interval``. ``options``: the native loop's
+    speed options (:data:`OPTIONS`, bits; 0 = the plain path); ``solver``: "cvode" or
+    "rosw" instead of the system's :attr:`~orchestrator.cosim.system.System.integrator`."""
+    integrator = solver or system.integrator
+    if integrator not in SOLVER_CODES:
+        raise MasterError(f"unknown solver {integrator!r} (one of {', '.join(SOLVER_CODES)})")
+    lib = _lib()
+    refs = list(record if record is not None else system.record)
+    names = list(system.fmus)
+    index = {n: k for k, n in enumerate(names)}
+    tmp = Path(tempfile.mkdtemp(prefix="exo-master-"))
+    m = lib.exo_master_new()
+    lib.exo_master_set_options(m, int(options))
+    lib.exo_master_set_solver(m, SOLVER_CODES[integrator])
+    keep: list[Any] = []
+    try:
+        def check(rc: int, what: str) -> int:
+            if rc < 0:
+                raise MasterError(f"{what}: {lib.exo_master_error(m).decode(errors='replace')}")
+            return rc
+
+        for name in names:
+            inst = system.fmus[name]
+            unzip = tmp / name
+            _extract_runtime(inst.path, unzip)
+            so = _binary(unzip, inst.identifier, inst.fmi_version)
+            resources = (unzip / "resources").resolve()
+            # FMI 2.0 takes the resources as a file URI, FMI 3.0 as a directory path
+            uri = resources.as_uri() if inst.fmi_version == "2" else f"{resources}{os.sep}"
+            k = check(lib.exo_master_add_fmu(
+                m, name.encode(), str(so).encode(), inst.identifier.encode(), inst.guid.encode(),
+                uri.encode(), 0 if inst.kind == "ME" else 1, inst.n_states,
+                inst.n_event_indicators, float(inst.period or 0.0)), f"FMU {name}")
+            check(lib.exo_master_set_fmi_version(m, k, int(inst.fmi_version)), f"FMU {name}")
+            for pname, value in inst.parameters.items():
+                v = inst.variables[pname]
+                check(lib.exo_master_set_start(m, index[name], _TYPE_CODE[v.type], v.vr,
+                                               float(value)), f"start value {name}.{pname}")
+
+        def var(ref: Ref) -> tuple[int, int, int]:
+            v = system.fmus[ref.fmu].variables[ref.var]
+            return index[ref.fmu], _TYPE_CODE[v.type], v.vr
+
+        # slots: every connection source
+        slot: dict[Ref, int] = {}
+        for src, _ in system.connections:
+            if src not in slot:
+                states = system.fmus[src.fmu].states
+                # an output that is a state: the loop reads it from the state vector
+                st = states.index(src.var) if src.var in states else -1
+                if st < 0:   # an alias of a state (same value reference)
+                    vrs = [system.fmus[src.fmu].variables[n].vr for n in states]
+                    vr = system.fmus[src.fmu].variables[src.var].vr
+                    st = vrs.index(vr) if vr in vrs else -1
+                slot[src] = check(lib.exo_master_add_slot(m, *var(src), st), f"slot {src}")
+
+        def table(tb: Any) -> int:
+            t = np.ascontiguousarray(tb.t, dtype=float)
+            v = np.ascontiguousarray(tb.v, dtype=float)
+            keep.extend((t, v))
+            return check(lib.exo_master_add_table(m, _ptr(t), _ptr(v), len(t),
+                                                  _MODE_CODE[tb.mode]), "signal table")
+
+        src_of = {dst: src for src, dst in system.connections}
+        sig_of = {ref: tb for ref, tb, _ in system.signals}
+        noise_of = {ref: tb for ref, tb, _ in system.noise}
+        port: dict[Ref, int] = {}
+        events: list[np.ndarray] = []
+        for ref in sorted(set(src_of) | set(sig_of) | set(noise_of), key=str):
+            s = slot[src_of[ref]] if ref in src_of else -1
+            ts = table(sig_of[ref]) if ref in sig_of else -1
+            tn = table(noise_of[ref]) if ref in noise_of else -1
+            if ref in sig_of and system.fmus[ref.fmu].kind == "ME":
+                events.append(sig_of[ref].breakpoints)
+            port[ref] = check(lib.exo_master_add_port(m, *var(ref), s, ts, tn), f"port {ref}")
+            if system.fmus[ref.fmu].variables[ref.var].variability == "discrete":
+                check(lib.exo_master_set_port_discrete(m, port[ref]), f"port {ref}")
+
+        ops = [slot[ref] if kind == "get" else -port[ref] - 1 for kind, ref in system.schedule]
+        ops_arr = (ctypes.c_int * max(1, len(ops)))(*ops)
+        check(lib.exo_master_set_schedule(m, ops_arr, len(ops)), "schedule")
+
+        ev = np.unique(np.concatenate(events)) if events else np.zeros(0)
+        ev = np.ascontiguousarray(ev[(ev > system.start) & (ev < system.stop)], dtype=float)
+        keep.append(ev)
+        check(lib.exo_master_set_event_times(m, _ptr(ev), len(ev)), "event times")
+
+        for when, ref, value in system.events:
+            check(lib.exo_master_add_param_event(m, when, *var(ref), float(value)),
+                  f"event {ref} at t = {when}")
+
+        for ref in refs:
+            check(lib.exo_master_add_record(m, *var(ref)), f"record {ref}")
+
+        span = system.stop - system.start
+        rows = int(np.floor(span / system.output_interval + 1e-9)) + 1
+        out = np.zeros((rows, max(1, len(refs))))
+        stats = np.zeros(len(STAT_NAMES))
+        t0 = time.perf_counter()
+        rc = lib.exo_master_run(m, system.start, system.stop, system.output_interval,
+                                system.rtol, system.atol, system.max_step, _ptr(out), rows,
+                                _ptr(stats))
+        wall = time.perf_counter() - t0
+        if rc < 0:
+            raise MasterError(f"system {system.name!r}: "
+                              f"{lib.exo_master_error(m).decode(errors='replace')}")
+        n = int(stats[0])
+        tgrid = system.start + np.arange(n) * system.output_interval
+        values = {str(r): out[:n, k].copy() for k, r in enumerate(refs)}
+        res = Result(tgrid, values, dict(zip(STAT_NAMES, stats.tolist())), wall)
+        res.config["solver"] = integrator
+        return res
+    finally:
+        lib.exo_master_free(m)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_config(system: System, result: Result | None = None) -> dict[str, Any]:
+    """The full configuration of a run: FMU files and checksums, parameters, connections,
+    signals, noise (with seeds), solver settings, tool versions, native loop statistics."""
+    from orchestrator.common.results import sha256_file, tool_versions
+
+    cfg: dict[str, Any] = {
+        "system": system.name,
+        "description": system.description,
+        "source": str(system.source) if system.source else None,
+        "start": system.start, "stop": system.stop,
+        "output_interval": system.output_interval, "signal_step": system.signal_step,
+        "solver": {"method": SOLVER_METHODS[system.integrator], "setting": system.solver,
+                   "rtol": system.rtol, "atol": system.atol, "max_step": system.max_step},
+        "seed": system.seed,
+        "fmus": {n: {"path": str(f.path), "sha256": sha256_file(f.path), "kind": f.kind,
+                     "fmi_version": f.fmi_version, "period": f.period,
+                     "parameters": f.parameters} for n, f in system.fmus.items()},
+        "connections": [[str(a), str(b)] for a, b in system.connections],
+        "signals": [{"to": str(r), **{k: v for k, v in s.items() if k != "to"}}
+                    for r, _, s in system.signals],
+        "noise": [{"to": str(r), "variance": n.variance, "cutoff_hz": n.cutoff, "seed": n.seed,
+                   "oversample": n.oversample} for r, _, n in system.noise],
+        "events": [{"time": t, "set": str(r), "value": v} for t, r, v in system.events],
+        "tools": {**tool_versions(), "sundials": _sundials_version()},
+    }
+    if result is not None:
+        cfg["native_stats"] = result.stats
+        cfg["wall_time_s"] = result.wall_time
+    return cfg
+
+
+def _sundials_version() -> str:
+    cfg = SUNDIALS_DIR / "include" / "sundials" / "sundials_config.h"
+    try:
+        for line in cfg.read_text().splitlines():
+            if line.startswith("#define SUNDIALS_VERSION "):
+                return line.split()[-1].strip('"')
+    except OSError:
+        pass
+    return "unknown"
+
+
+def run_system(path: str | Path, out: Path, overrides: list[str] | None = None
+               ) -> tuple[Result, Path]:
+    """``exo simulate``: load and check a system file, run it, write the time series
+    (Parquet and CSV, configuration in the Parquet metadata) and ``metrics.json``."""
+    import pyarrow as pa
+
+    from orchestrator.common.results import write_metrics, write_timeseries
+    from orchestrator.cosim.system import load_system
+
+    system = load_system(path, overrides or [])
+    result = simulate(system)
+    cfg = run_config(system, result)
+    columns = {"time": result.time, **result.values}
+    write_timeseries(out, system.name, pa.table(columns), cfg)
+    metrics: dict[str, float] = {
+        "wall_time_s": result.wall_time,
+        "real_time_factor": result.real_time_factor,
+        **{f"native_{k}": float(v) for k, v in result.stats.items()},
+        **{f"final.{k}": float(v[-1]) for k, v in result.values.items() if len(v)},
+    }
+    return result, write_metrics(out, metrics, cfg)

@@ -1,0 +1,1930 @@
+/*
+ * master.c - the native inner loop of the co-simulation master (docs/architecture.md, contract 6).
+ *
+ * The Python orchestrator (orchestrator/cosim/master.py) checks a system description, decides
+ * everything (which value is read from which FMU, in which order, the signal tables, the
+ * event times) and configures this loop through the exo_master_* functions; the loop then
+ * runs without Python:
+ *
+ *  - FMU binaries (FMI 2.0, and FMI 3.0 through the adapters of fmi3_adapter.c behind the
+ *    same call table, fmi_api.h) are loaded with dlopen and called directly;
+ *  - the continuous states of all Model Exchange FMUs form one vector integrated by
+ *    SUNDIALS CVODE (BDF, Newton iteration, dense direct linear solver, difference-quotient
+ *    Jacobian), with the event indicators of all ME FMUs as CVODE root functions (state
+ *    events), fmi2CompletedIntegratorStep after every internal step (step events), and the
+ *    FMUs' next event times, the table breakpoints of zero-order-hold signals and the sample
+ *    instants of the Co-Simulation FMUs as stop times (time events);
+ *  - Co-Simulation FMUs are stepped at their sample instants t0 + k h (integer k, no drift)
+ *    with the inputs at that instant; their outputs are held (zero-order hold) until their
+ *    next step;
+ *  - signals and noise are tables (time, value) interpolated by zero-order hold or linearly;
+ *  - the requested variables are written at the output instants t0 + j dt_out into a
+ *    row-major array the caller owns (values at an event instant are the ones after it);
+ *  - scheduled parameter changes (time, FMU, value reference, value) are time events: for a
+ *    Model Exchange FMU the tunable parameter is set with fmi2SetReal/Integer/Boolean in event
+ *    mode at exactly that time, for a Co-Simulation FMU before its first step at or after it.
+ *
+ * Speed (options, all on by default; exo_master_set_options(m, 0) restores the plain path,
+ * kept for comparison in bench/bench_master.py):
+ *  - OPT_STATE_SLOTS: an output that is a continuous state of its ME FMU is read from the
+ *    state vector instead of fmi2GetReal (which would make the FMU evaluate its model at
+ *    every read and again after its inputs are set);
+ *  - OPT_CACHE: fmi2SetTime/SetContinuousStates and the schedule are skipped when the FMUs
+ *    are already at that (t, x) (CVODE evaluates the root functions at the point of the step
+ *    it just accepted, and fmi2CompletedIntegratorStep wants the same point), and an input
+ *    is written only when its value changed;
+ *  - OPT_MERGE_EVENTS: when the only event at a stop time is a Co-Simulation sample, one ME
+ *    event iteration and one solver restart follow the sample (not one before and one after
+ *    it), and none at all when no value the ME FMUs see changed;
+ *  - OPT_JAC_CACHE: the difference-quotient Jacobian (the same formula as CVODE's, our own
+ *    callback) is kept across the solver restarts at the samples while it is younger than 50
+ *    steps, as CVODE keeps it between its own re-evaluations (msbj); a convergence failure
+ *    after a restart makes a fresh one;
+ *  - OPT_INIT_STEP: after a restart at a sample or time event (not a state or step event,
+ *    where the FMU may re-initialise its states) the first step is the largest step of the
+ *    previous segment (CVodeSetInitStep) instead of CVODE's initial-step estimate (which costs RHS
+ *    evaluations; the first accepted step of the previous segment as the start was tried
+ *    too: it is small, the step-size growth limit keeps the whole segment small, twice the
+ *    steps);
+ *  - OPT_SAMPLED_READS: an ME output that feeds only Co-Simulation inputs is read at the
+ *    sample instants (before the CS FMUs' inputs are written), not in the continuous
+ *    schedule: a CS FMU sees it only then, and reading it at every right-hand side makes the
+ *    ME FMU evaluate its model once for the read and again after its other inputs are set
+ *    (thesis.admittance_constant: 7.4 plant evaluations per sample before, 4.6 after).
+ * Tried and left out: not restarting CVODE at a changed sample (its error control then cuts
+ * the steps: 8.5 steps per 1 ms sample instead of 4.3 on thesis.admittance_constant), and
+ * ARKODE's ESDIRK 3(2) (ARK324L2SA, one-step, so nothing to rebuild after a restart; with the
+ * same Jacobian reuse): 1.6 steps per sample but 18-19 RHS evaluations (Newton on three
+ * implicit stages), no faster than the BDF path here (22-27x vs 27-31x CPU time).
+ *
+ * Solvers (exo_master_set_solver): CVODE (above), or a one-step Rosenbrock-W method
+ * (rosw.c: ROS34PW2, order 3, or the ode23s pair, order 2) for systems with sampled
+ * controllers: it carries nothing across the jumps of the held controller outputs but its
+ * step size, so nothing restarts at a sample; the difference-quotient Jacobian is reused
+ * across samples (W-methods keep their order with any matrix) and remade when a step is
+ * rejected with an old one; output instants inside a step are read from the ode23s pair's
+ * continuous extension (rosw_dense), with ROS34PW2 (none here) they end a step;
+ * state events are located inside an accepted step by the Illinois method on re-steps from
+ * its start.  OPT_CONT_INPUTS (with a Rosenbrock-W solver): after a sample that changed only
+ * continuous-time Real inputs of the ME FMUs, no event iteration (FMI 2.0 allows setting
+ * them in continuous-time mode) unless an event indicator changed sign through the new
+ * inputs.  Absolute tolerances are atol times each state's nominal (both solvers).
+ * Measured on thesis.admittance_constant (bench/bench_master.py): CVODE 4 steps and a
+ * restart per 1 ms sample, ~50x real time; ode23s 1.3 steps, ~250x (with the FMI-call
+ * batching below and OPT_SAMPLED_READS).
+ *
+ * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
+ * input port writes slot + signal table + noise table to an FMU input.  The continuous
+ * schedule is the sequence of reads and writes for the ME FMUs in an order where every
+ * value is read after everything it depends on (no algebraic loop; checked in Python).
+ */
+#define _POSIX_C_SOURCE 200809L
+
+#include <dlfcn.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi_api.h"
+#include "rosw.h"
+
+#include <cvode/cvode.h>
+#include <nvector/nvector_serial.h>
+#include <sundials/sundials_context.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#define EXO_API __attribute__((visibility("default")))
+#define ERR_LEN 2048
+
+enum { KIND_ME = 0, KIND_CS = 1 };
+enum { TYPE_REAL = 0, TYPE_INTEGER = 1, TYPE_BOOLEAN = 2 };
+enum { TABLE_ZOH = 0, TABLE_LINEAR = 1 };
+enum {
+    OPT_STATE_SLOTS = 1,
+    OPT_CACHE = 2,
+    OPT_MERGE_EVENTS = 4,
+    OPT_JAC_CACHE = 8,
+    OPT_INIT_STEP = 16,
+    OPT_CONT_INPUTS = 32,
+    OPT_SAMPLED_READS = 64,
+    OPT_ALL = 127
+};
+enum { SOLVER_CVODE = 0, SOLVER_ROS34PW2 = 1, SOLVER_ROS23 = 2 };
+#define JAC_MAX_AGE 50              /* steps, CVODE's default msbj (CVLS_MSBJ = 51) */
+
+
+typedef struct {
+    int type;
+    unsigned vr;
+    double value;
+} StartValue;
+
+struct Master;
+
+typedef struct {
+    struct Master *master;
+    char name[128];
+    char lib_path[1024];
+    char identifier[256];
+    char guid[256];
+    char resource_uri[1100];
+    int kind;
+    size_t nx, nz;
+    size_t x_off, z_off;
+    double period;                /* CS: sample period */
+    long long k_step;             /* CS: index of the next sample instant */
+    void *lib;
+    Fmi2Api api;
+    fmi2Component c;
+    fmi2CallbackFunctions cb;
+    StartValue *starts;
+    size_t n_starts, cap_starts;
+    int initialized;
+    double next_event_time;       /* ME: FMU time event, INFINITY if none */
+    int fmi3;                     /* an FMI 3.0 FMU: api holds the fmi3_adapter.c adapters */
+    void *fns3;                   /* FMI 3.0: its functions (fmi3_adapter_load) */
+} Fmu;
+
+typedef struct {
+    double *t, *v;
+    size_t n;
+    int mode;
+    size_t cursor;
+} Table;
+
+typedef struct {
+    int fmu;
+    unsigned vr;
+    int type;
+} Ref;
+
+typedef struct {
+    Ref ref;
+    int src_slot, table, noise;   /* -1: none */
+    int discrete;                 /* a discrete-time input (set only in event mode) */
+} Port;
+
+typedef struct {
+    double t;
+    Ref ref;
+    double value;
+    int done;
+} ParamEvent;
+
+/* Reads of a list of variables grouped by FMU and type, so that each group is one
+   fmi2Get* call (FMI calls cost more than the copying): order[k] is the position in the list
+   of the k-th read, groups [start[g], start[g + 1]) share fmu[g] and type[g]. */
+typedef struct {
+    size_t n, n_groups;
+    size_t *order;
+    fmi2ValueReference *vr;
+    size_t *start;
+    int *fmu, *type;
+} ReadPlan;
+
+/* Writes queued for one FMU and type, sent as one fmi2Set* call (batch_flush). */
+#define BATCH_MAX 32
+typedef struct {
+    int fmu, type;
+    size_t n;
+    fmi2ValueReference vr[BATCH_MAX];
+    double v[BATCH_MAX];
+    int port[BATCH_MAX];
+} WriteBatch;
+
+struct Master {
+    char error[ERR_LEN];
+    char last_log[ERR_LEN];
+    Fmu *fmus;
+    size_t n_fmus, cap_fmus;
+    Table *tables;
+    size_t n_tables, cap_tables;
+    Ref *slots;                   /* which variable a slot is read from */
+    int *slot_state;              /* index of the slot's variable among its FMU's states,
+                                     -1 when it is not a state */
+    double *slot_value;
+    size_t n_slots, cap_slots, cap_slot_state;
+    Port *ports;
+    size_t n_ports, cap_ports;
+    int *schedule;                /* >= 0: read slot; < 0: write port (-op - 1) */
+    size_t n_schedule;
+    Ref *records;
+    size_t n_records, cap_records;
+    double *event_times;          /* sorted time events (breakpoints of ZOH signals) */
+    size_t n_event_times, event_cursor;
+    ParamEvent *param_events;     /* scheduled parameter changes, sorted by time */
+    size_t n_param_events, cap_param_events;
+    int left_limit;               /* ZOH lookups take the left limit (inside a segment) */
+    double seg_t0;                /* start of the current segment: the right limit there */
+    int opt;                      /* OPT_* bits */
+    int solver;                   /* SOLVER_*: CVODE (BDF) or a Rosenbrock-W method */
+    int me_continuous;            /* the ME FMUs are in continuous-time mode: Integer and
+                                     Boolean (discrete) inputs may not be set, they change
+                                     only in the event iterations */
+    /* run state */
+    size_t nx, nz;
+    double *zbuf;
+    const double *cur_x;          /* the states the ME FMUs hold (NULL: unknown) */
+    int cont_valid;               /* the ME FMUs are at (cont_t, cont_x), schedule run */
+    double cont_t;
+    double *cont_x;
+    double *port_last;            /* last value written to each port */
+    unsigned char *port_known;
+    void *cvode;                  /* for the Jacobian callback */
+    double *jac_cache;            /* nx * nx, column-major */
+    int jac_valid;
+    long long jac_age;            /* accepted steps since the cached Jacobian was made */
+    double *jac_tmp;
+    Rosw *rosw;                   /* SOLVER_ROSW */
+    double *f0;                   /* f(t, x) at the start of a ROSW step */
+    double *g_old, *g_new;        /* event indicators at the last accepted point, trial */
+    double *x_save;               /* ROSW: the step's start while a root is located */
+    ReadPlan rec_plan;            /* the recorded variables, one get call per FMU and type */
+    ReadPlan cs_plan;             /* the slots read from CS FMUs, likewise */
+    ReadPlan sampled_plan;        /* OPT_SAMPLED_READS: ME slots read at the samples only */
+    unsigned char *slot_sampled;  /* per slot: in sampled_plan (not read by the schedule) */
+    double *plan_buf;             /* values of a plan in its order (max of both sizes) */
+    long long n_rhs, n_roots_calls, n_steps, n_state_events, n_step_events, n_time_events,
+        n_cs_steps, n_reinit, n_jac, n_jac_reused, n_event_iterations, n_param_events_done,
+        n_err_fails, n_conv_fails, n_skipped_iterations;
+};
+
+typedef struct Master Master;
+
+/* ---- errors and logging --------------------------------------------------------------- */
+
+static void set_error(Master *m, const char *fmt, ...)
+{
+    va_list ap;
+    char buf[ERR_LEN];
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    if (m->last_log[0]) {
+        snprintf(m->error, sizeof m->error, "%.1000s (FMU log: %.1000s)", buf, m->last_log);
+    } else {
+        snprintf(m->error, sizeof m->error, "%s", buf);
+    }
+}
+
+static void fmu_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                       fmi2String category, fmi2String message, ...)
+{
+    Fmu *f = (Fmu *)env;
+    va_list ap;
+    char text[ERR_LEN / 2];
+    (void)category;
+    if (f == NULL || status < fmi2Warning) return;
+    va_start(ap, message);
+    vsnprintf(text, sizeof text, message ? message : "", ap);
+    va_end(ap);
+    snprintf(f->master->last_log, sizeof f->master->last_log, "%s: %s",
+             instance ? instance : f->name, text);
+}
+
+static int check(Master *m, Fmu *f, fmi2Status st, const char *call, double t)
+{
+    if (st <= fmi2Warning) return 0;
+    set_error(m, "FMU '%s': %s returned status %d at t = %.9g", f->name, call, (int)st, t);
+    return -1;
+}
+
+#define CHECK(f, call, t) \
+    do { if (check(m, (f), (call), #call, (t))) return -1; } while (0)
+
+/* ---- growable arrays ------------------------------------------------------------------ */
+
+static int grow(void **p, size_t *cap, size_t need, size_t size)
+{
+    void *q;
+    size_t ncap;
+    if (need <= *cap) return 0;
+    ncap = *cap ? 2 * *cap : 8;
+    while (ncap < need) ncap *= 2;
+    q = realloc(*p, ncap * size);
+    if (!q) return -1;
+    *p = q;
+    *cap = ncap;
+    return 0;
+}
+
+/* ---- public configuration API --------------------------------------------------------- */
+
+EXO_API Master *exo_master_new(void)
+{
+    Master *m = (Master *)calloc(1, sizeof(Master));
+    if (m) m->opt = OPT_ALL;
+    return m;
+}
+
+/* The FMU added as index fmu is an FMI 3.0 FMU (version 3) or FMI 2.0 (2, the default);
+   for FMI 3.0 the resource argument of exo_master_add_fmu is the resources directory path
+   (with a trailing slash) instead of a file URI.  -1 for a bad index or version. */
+EXO_API int exo_master_set_fmi_version(Master *m, int fmu, int version)
+{
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus || (version != 2 && version != 3)) {
+        set_error(m, "FMU index %d or FMI version %d out of range", fmu, version);
+        return -1;
+    }
+    m->fmus[fmu].fmi3 = version == 3;
+    return 0;
+}
+
+/* OPT_* bits (default OPT_ALL; 0 = the plain path). */
+EXO_API void exo_master_set_options(Master *m, int options)
+{
+    m->opt = options & OPT_ALL;
+}
+
+/* SOLVER_CVODE (default), SOLVER_ROS34PW2 or SOLVER_ROS23; -1 for an unknown solver. */
+EXO_API int exo_master_set_solver(Master *m, int solver)
+{
+    if (solver != SOLVER_CVODE && solver != SOLVER_ROS34PW2 && solver != SOLVER_ROS23) {
+        set_error(m, "unknown solver %d (0: CVODE, 1: Rosenbrock-W ROS34PW2, 2: ROS23)",
+                  solver);
+        return -1;
+    }
+    m->solver = solver;
+    return 0;
+}
+
+EXO_API const char *exo_master_error(const Master *m)
+{
+    return m->error;
+}
+
+EXO_API int exo_master_add_fmu(Master *m, const char *name, const char *lib_path,
+                               const char *identifier, const char *guid,
+                               const char *resource_uri, int kind, size_t nx, size_t nz,
+                               double period)
+{
+    Fmu *f;
+    if (grow((void **)&m->fmus, &m->cap_fmus, m->n_fmus + 1, sizeof(Fmu))) return -1;
+    f = &m->fmus[m->n_fmus];
+    memset(f, 0, sizeof *f);
+    f->master = m;
+    snprintf(f->name, sizeof f->name, "%s", name);
+    snprintf(f->lib_path, sizeof f->lib_path, "%s", lib_path);
+    snprintf(f->identifier, sizeof f->identifier, "%s", identifier);
+    snprintf(f->guid, sizeof f->guid, "%s", guid);
+    snprintf(f->resource_uri, sizeof f->resource_uri, "%s", resource_uri);
+    f->kind = kind;
+    f->nx = kind == KIND_ME ? nx : 0;
+    f->nz = kind == KIND_ME ? nz : 0;
+    f->period = period;
+    f->next_event_time = INFINITY;
+    if (kind == KIND_CS && !(period > 0.0)) {
+        set_error(m, "FMU '%s': a Co-Simulation FMU needs a sample period > 0", name);
+        return -1;
+    }
+    return (int)m->n_fmus++;
+}
+
+EXO_API int exo_master_set_start(Master *m, int fmu, int type, unsigned vr, double value)
+{
+    Fmu *f;
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus) return -1;
+    f = &m->fmus[fmu];
+    if (grow((void **)&f->starts, &f->cap_starts, f->n_starts + 1, sizeof(StartValue)))
+        return -1;
+    f->starts[f->n_starts].type = type;
+    f->starts[f->n_starts].vr = vr;
+    f->starts[f->n_starts].value = value;
+    f->n_starts++;
+    return 0;
+}
+
+EXO_API int exo_master_add_table(Master *m, const double *t, const double *v, size_t n,
+                                 int mode)
+{
+    Table *tb;
+    size_t k;
+    if (n == 0) {
+        set_error(m, "a signal table needs at least one point");
+        return -1;
+    }
+    for (k = 1; k < n; ++k) {
+        if (!(t[k] > t[k - 1])) {
+            set_error(m, "signal table %zu: times must increase strictly (t[%zu] = %g)",
+                      m->n_tables, k, t[k]);
+            return -1;
+        }
+    }
+    if (grow((void **)&m->tables, &m->cap_tables, m->n_tables + 1, sizeof(Table))) return -1;
+    tb = &m->tables[m->n_tables];
+    tb->t = (double *)malloc(n * sizeof(double));
+    tb->v = (double *)malloc(n * sizeof(double));
+    if (!tb->t || !tb->v) return -1;
+    memcpy(tb->t, t, n * sizeof(double));
+    memcpy(tb->v, v, n * sizeof(double));
+    tb->n = n;
+    tb->mode = mode;
+    tb->cursor = 0;
+    return (int)m->n_tables++;
+}
+
+/* state: the index of the variable among the FMU's continuous states (the order of
+   fmi2GetContinuousStates), -1 if it is not a state. */
+EXO_API int exo_master_add_slot(Master *m, int fmu, int type, unsigned vr, int state)
+{
+    if (grow((void **)&m->slots, &m->cap_slots, m->n_slots + 1, sizeof(Ref))) return -1;
+    if (grow((void **)&m->slot_state, &m->cap_slot_state, m->n_slots + 1, sizeof(int)))
+        return -1;
+    m->slot_state[m->n_slots] = (fmu >= 0 && (size_t)fmu < m->n_fmus &&
+                                 m->fmus[fmu].kind == KIND_ME && type == TYPE_REAL &&
+                                 state >= 0 && (size_t)state < m->fmus[fmu].nx) ? state : -1;
+    m->slots[m->n_slots].fmu = fmu;
+    m->slots[m->n_slots].type = type;
+    m->slots[m->n_slots].vr = vr;
+    return (int)m->n_slots++;
+}
+
+EXO_API int exo_master_add_port(Master *m, int fmu, int type, unsigned vr, int src_slot,
+                                int table, int noise)
+{
+    Port *p;
+    if (grow((void **)&m->ports, &m->cap_ports, m->n_ports + 1, sizeof(Port))) return -1;
+    p = &m->ports[m->n_ports];
+    p->ref.fmu = fmu;
+    p->ref.type = type;
+    p->ref.vr = vr;
+    p->src_slot = src_slot;
+    p->table = table;
+    p->noise = noise;
+    p->discrete = type != TYPE_REAL;
+    return (int)m->n_ports++;
+}
+
+/* Mark a Real input port as discrete-time (variability "discrete"): an ME FMU takes a new
+   value only in event mode, so a change of it after a CS sample needs an event iteration. */
+EXO_API int exo_master_set_port_discrete(Master *m, int port)
+{
+    if (port < 0 || (size_t)port >= m->n_ports) {
+        set_error(m, "no port %d", port);
+        return -1;
+    }
+    m->ports[port].discrete = 1;
+    return 0;
+}
+
+EXO_API int exo_master_set_schedule(Master *m, const int *ops, size_t n)
+{
+    free(m->schedule);
+    m->schedule = (int *)malloc((n ? n : 1) * sizeof(int));
+    if (!m->schedule) return -1;
+    memcpy(m->schedule, ops, n * sizeof(int));
+    m->n_schedule = n;
+    return 0;
+}
+
+EXO_API int exo_master_add_record(Master *m, int fmu, int type, unsigned vr)
+{
+    if (grow((void **)&m->records, &m->cap_records, m->n_records + 1, sizeof(Ref))) return -1;
+    m->records[m->n_records].fmu = fmu;
+    m->records[m->n_records].type = type;
+    m->records[m->n_records].vr = vr;
+    return (int)m->n_records++;
+}
+
+EXO_API int exo_master_set_event_times(Master *m, const double *t, size_t n)
+{
+    free(m->event_times);
+    m->event_times = (double *)malloc((n ? n : 1) * sizeof(double));
+    if (!m->event_times) return -1;
+    memcpy(m->event_times, t, n * sizeof(double));
+    m->n_event_times = n;
+    return 0;
+}
+
+/* A parameter change at time t (> the start time): value reference vr of FMU fmu. */
+EXO_API int exo_master_add_param_event(Master *m, double t, int fmu, int type, unsigned vr,
+                                       double value)
+{
+    ParamEvent *e;
+    size_t k;
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus || !isfinite(t)) {
+        set_error(m, "parameter event: bad FMU index %d or time %g", fmu, t);
+        return -1;
+    }
+    if (grow((void **)&m->param_events, &m->cap_param_events, m->n_param_events + 1,
+             sizeof(ParamEvent))) return -1;
+    /* keep sorted by time (stable: equal times in the order given) */
+    k = m->n_param_events;
+    while (k > 0 && m->param_events[k - 1].t > t) {
+        m->param_events[k] = m->param_events[k - 1];
+        --k;
+    }
+    e = &m->param_events[k];
+    e->t = t;
+    e->ref.fmu = fmu;
+    e->ref.type = type;
+    e->ref.vr = vr;
+    e->value = value;
+    e->done = 0;
+    m->n_param_events++;
+    return 0;
+}
+
+/* ---- tables ---------------------------------------------------------------------------- */
+
+/* Index i with t[i] <= x < t[i+1] (right limit) or t[i] < x <= t[i+1] (left limit). */
+static size_t table_index(Table *tb, double x, int left)
+{
+    size_t i = tb->cursor;
+    if (i >= tb->n) i = tb->n - 1;
+    if (left) {
+        while (i > 0 && !(tb->t[i] < x)) --i;
+        while (i + 1 < tb->n && tb->t[i + 1] < x) ++i;
+    } else {
+        while (i > 0 && tb->t[i] > x) --i;
+        while (i + 1 < tb->n && tb->t[i + 1] <= x) ++i;
+    }
+    tb->cursor = i;
+    return i;
+}
+
+static double table_value(Master *m, int id, double x)
+{
+    Table *tb = &m->tables[id];
+    size_t i;
+    if (tb->n == 1 || x <= tb->t[0]) return tb->v[0];
+    const int left = m->left_limit && x > m->seg_t0;
+    if (x >= tb->t[tb->n - 1] && !(left && x == tb->t[tb->n - 1]))
+        return tb->v[tb->n - 1];
+    i = table_index(tb, x, left);
+    if (tb->mode == TABLE_ZOH || i + 1 >= tb->n) return tb->v[i];
+    {
+        const double w = (x - tb->t[i]) / (tb->t[i + 1] - tb->t[i]);
+        return tb->v[i] + w * (tb->v[i + 1] - tb->v[i]);
+    }
+}
+
+/* ---- value transfer ------------------------------------------------------------------- */
+
+/* "vr 21 = 0.5, vr 22 = 1" for an error message */
+static void describe_refs(char *buf, size_t len, const fmi2ValueReference *vr, const double *v,
+                          size_t n)
+{
+    size_t k, used = 0;
+    buf[0] = '\0';
+    for (k = 0; k < n && used + 1 < len; ++k) {
+        const int w = v ? snprintf(buf + used, len - used, "%svr %u = %.9g", k ? ", " : "",
+                                   vr[k], v[k])
+                        : snprintf(buf + used, len - used, "%svr %u", k ? ", " : "", vr[k]);
+        if (w < 0) break;
+        used += (size_t)w;
+    }
+}
+
+/* One fmi2Get* call for n (<= BATCH_MAX) variables of one FMU and type, as doubles. */
+static int get_many(Master *m, int fmu, int type, const fmi2ValueReference *vr, size_t n,
+                    double t, double *out)
+{
+    Fmu *f = &m->fmus[fmu];
+    fmi2Status st;
+    size_t k;
+    if (type == TYPE_REAL) {
+        st = f->api.get_real(f->c, vr, n, out);
+    } else if (type == TYPE_INTEGER) {
+        fmi2Integer iv[BATCH_MAX];
+        st = f->api.get_integer(f->c, vr, n, iv);
+        for (k = 0; k < n; ++k) out[k] = (double)iv[k];
+    } else {
+        fmi2Boolean bv[BATCH_MAX];
+        st = f->api.get_boolean(f->c, vr, n, bv);
+        for (k = 0; k < n; ++k) out[k] = bv[k] ? 1.0 : 0.0;
+    }
+    if (st > fmi2Warning) {
+        char refs[256];
+        describe_refs(refs, sizeof refs, vr, NULL, n);
+        set_error(m, "FMU '%s': reading %s returned status %d at t = %.9g", f->name, refs,
+                  (int)st, t);
+        return -1;
+    }
+    return 0;
+}
+
+/* One fmi2Set* call for n (<= BATCH_MAX) variables of one FMU and type (Integer values are
+   rounded, Boolean ones are true above 0.5). */
+static int set_many(Master *m, int fmu, int type, const fmi2ValueReference *vr,
+                    const double *v, size_t n, double t)
+{
+    Fmu *f = &m->fmus[fmu];
+    fmi2Status st;
+    size_t k;
+    if (type == TYPE_REAL) {
+        st = f->api.set_real(f->c, vr, n, v);
+    } else if (type == TYPE_INTEGER) {
+        fmi2Integer iv[BATCH_MAX];
+        for (k = 0; k < n; ++k) iv[k] = (fmi2Integer)lround(v[k]);
+        st = f->api.set_integer(f->c, vr, n, iv);
+    } else {
+        fmi2Boolean bv[BATCH_MAX];
+        for (k = 0; k < n; ++k) bv[k] = v[k] > 0.5 ? fmi2True : fmi2False;
+        st = f->api.set_boolean(f->c, vr, n, bv);
+    }
+    if (st > fmi2Warning) {
+        char refs[512];
+        describe_refs(refs, sizeof refs, vr, v, n);
+        set_error(m, "FMU '%s': setting %s returned status %d at t = %.9g", f->name, refs,
+                  (int)st, t);
+        return -1;
+    }
+    return 0;
+}
+
+static int read_value(Master *m, const Ref *r, double t, double *out)
+{
+    const fmi2ValueReference vr = r->vr;
+    return get_many(m, r->fmu, r->type, &vr, 1, t, out);
+}
+
+static int write_value(Master *m, const Ref *r, double value, double t)
+{
+    const fmi2ValueReference vr = r->vr;
+    return set_many(m, r->fmu, r->type, &vr, &value, 1, t);
+}
+
+static double port_value(Master *m, const Port *p, double t)
+{
+    double v = p->src_slot >= 0 ? m->slot_value[p->src_slot] : 0.0;
+    if (p->table >= 0) v += table_value(m, p->table, t);
+    if (p->noise >= 0) v += table_value(m, p->noise, t);
+    return v;
+}
+
+/* Send the queued writes; the ports' cached values are updated once the FMU took them. */
+static int batch_flush(Master *m, WriteBatch *b, double t)
+{
+    size_t k;
+    if (!b->n) return 0;
+    if (set_many(m, b->fmu, b->type, b->vr, b->v, b->n, t)) return -1;
+    for (k = 0; k < b->n; ++k) {
+        m->port_last[b->port[k]] = b->v[k];
+        m->port_known[b->port[k]] = 1;
+    }
+    b->n = 0;
+    return 0;
+}
+
+/* Queue the port's current value (nothing when it is unchanged and OPT_CACHE is on, or
+   when it is a discrete input of an ME FMU in continuous-time mode); a queue for another
+   FMU or type is sent first. */
+static int batch_port(Master *m, WriteBatch *b, int port, double t)
+{
+    const Port *p = &m->ports[port];
+    double v;
+    if (m->me_continuous && p->discrete && m->fmus[p->ref.fmu].kind == KIND_ME) return 0;
+    v = port_value(m, p, t);
+    if ((m->opt & OPT_CACHE) && m->port_known[port] && m->port_last[port] == v) return 0;
+    if (b->n && (b->fmu != p->ref.fmu || b->type != p->ref.type || b->n == BATCH_MAX) &&
+        batch_flush(m, b, t))
+        return -1;
+    b->fmu = p->ref.fmu;
+    b->type = p->ref.type;
+    b->vr[b->n] = p->ref.vr;
+    b->v[b->n] = v;
+    b->port[b->n] = port;
+    b->n++;
+    return 0;
+}
+
+static void plan_free(ReadPlan *p)
+{
+    free(p->order);
+    free(p->vr);
+    free(p->start);
+    free(p->fmu);
+    free(p->type);
+    memset(p, 0, sizeof *p);
+}
+
+/* The plan for refs[k] with keep[k] != 0 (keep NULL: all), grouped by (fmu, type) in
+   first-seen order, each group cut at BATCH_MAX. */
+static int plan_reads(ReadPlan *p, const Ref *refs, size_t n, const unsigned char *keep)
+{
+    size_t k, j, used = 0;
+    unsigned char *done = (unsigned char *)calloc(n ? n : 1, 1);
+    plan_free(p);
+    p->order = (size_t *)malloc((n ? n : 1) * sizeof(size_t));
+    p->vr = (fmi2ValueReference *)malloc((n ? n : 1) * sizeof(fmi2ValueReference));
+    p->start = (size_t *)malloc((n + 1) * sizeof(size_t));
+    p->fmu = (int *)malloc((n ? n : 1) * sizeof(int));
+    p->type = (int *)malloc((n ? n : 1) * sizeof(int));
+    if (!done || !p->order || !p->vr || !p->start || !p->fmu || !p->type) {
+        free(done);
+        plan_free(p);
+        return -1;
+    }
+    for (k = 0; k < n; ++k) {
+        if (done[k] || (keep && !keep[k])) continue;
+        p->start[p->n_groups] = used;
+        p->fmu[p->n_groups] = refs[k].fmu;
+        p->type[p->n_groups] = refs[k].type;
+        p->n_groups++;
+        for (j = k; j < n; ++j) {
+            if (done[j] || (keep && !keep[j]) || refs[j].fmu != refs[k].fmu ||
+                refs[j].type != refs[k].type)
+                continue;
+            if (used - p->start[p->n_groups - 1] == BATCH_MAX) {   /* a new group */
+                p->start[p->n_groups] = used;
+                p->fmu[p->n_groups] = refs[k].fmu;
+                p->type[p->n_groups] = refs[k].type;
+                p->n_groups++;
+            }
+            done[j] = 1;
+            p->order[used] = j;
+            p->vr[used] = refs[j].vr;
+            used++;
+        }
+    }
+    p->start[p->n_groups] = used;
+    p->n = used;
+    free(done);
+    return 0;
+}
+
+/* Values of the plan's variables (groups of only_fmu, all when < 0) into buf, in plan order. */
+static int read_plan(Master *m, const ReadPlan *p, int only_fmu, double t, double *buf)
+{
+    size_t g;
+    for (g = 0; g < p->n_groups; ++g) {
+        const size_t a = p->start[g];
+        if (only_fmu >= 0 && p->fmu[g] != only_fmu) continue;
+        if (get_many(m, p->fmu[g], p->type[g], p->vr + a, p->start[g + 1] - a, t, buf + a))
+            return -1;
+    }
+    return 0;
+}
+
+/* The continuous schedule: ME outputs and inputs in dependency order. */
+static int run_schedule(Master *m, double t)
+{
+    size_t k;
+    WriteBatch b;
+    b.n = 0;
+    for (k = 0; k < m->n_schedule; ++k) {
+        const int op = m->schedule[k];
+        if (op >= 0) {
+            const int si = m->slot_state[op];
+            const Ref *r = &m->slots[op];
+            if (m->slot_sampled[op] && (m->opt & OPT_SAMPLED_READS)) continue;
+            if (si >= 0 && m->cur_x && (m->opt & OPT_STATE_SLOTS)) {
+                m->slot_value[op] = m->cur_x[m->fmus[r->fmu].x_off + (size_t)si];
+                continue;
+            }
+            /* an output may depend on the inputs queued for its FMU: send them first */
+            if (b.n && b.fmu == r->fmu && batch_flush(m, &b, t)) return -1;
+            if (read_value(m, r, t, &m->slot_value[op])) return -1;
+        } else if (batch_port(m, &b, -op - 1, t)) {
+            return -1;
+        }
+    }
+    return batch_flush(m, &b, t);
+}
+
+/* Set time and states of every ME FMU, then propagate through the schedule. */
+static int set_continuous(Master *m, double t, const double *x)
+{
+    size_t i;
+    if ((m->opt & OPT_CACHE) && m->cont_valid && t == m->cont_t &&
+        (m->nx == 0 || memcmp(x, m->cont_x, m->nx * sizeof(double)) == 0))
+        return 0;
+    m->cont_valid = 0;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME) continue;
+        CHECK(f, f->api.set_time(f->c, t), t);
+        if (f->nx) CHECK(f, f->api.set_states(f->c, x + f->x_off, f->nx), t);
+    }
+    m->cur_x = x;
+    if (run_schedule(m, t)) return -1;
+    m->cur_x = NULL;
+    m->cont_t = t;
+    if (m->nx) memcpy(m->cont_x, x, m->nx * sizeof(double));
+    m->cont_valid = 1;
+    return 0;
+}
+
+/* ---- CVODE callbacks ------------------------------------------------------------------- */
+
+/* The joint right-hand side and event indicators at (t, x) (both solvers). */
+static int eval_rhs(Master *m, double t, const double *x, double *dx)
+{
+    size_t i;
+    m->n_rhs++;
+    if (set_continuous(m, t, x)) return -1;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME || !f->nx) continue;
+        CHECK(f, f->api.get_derivatives(f->c, dx + f->x_off, f->nx), t);
+    }
+    return 0;
+}
+
+static int eval_roots(Master *m, double t, const double *x, double *g)
+{
+    size_t i;
+    m->n_roots_calls++;
+    if (set_continuous(m, t, x)) return -1;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME || !f->nz) continue;
+        CHECK(f, f->api.get_event_indicators(f->c, g + f->z_off, f->nz), t);
+    }
+    return 0;
+}
+
+static int rhs(realtype t, N_Vector y, N_Vector ydot, void *user)
+{
+    return eval_rhs((Master *)user, t, N_VGetArrayPointer(y), N_VGetArrayPointer(ydot));
+}
+
+static int roots(realtype t, N_Vector y, realtype *g, void *user)
+{
+    return eval_roots((Master *)user, t, N_VGetArrayPointer(y), g);
+}
+
+/* ROSW: the right-hand side counts as RHS evaluations in the master's statistics. */
+static int rosw_rhs(double t, const double *y, double *ydot, void *user)
+{
+    return eval_rhs((Master *)user, t, y, ydot);
+}
+
+/*
+ * Difference-quotient Jacobian of the joint right-hand side, column j from one RHS
+ * evaluation at y + inc_j e_j, with CVODE's increment (cvLsDenseDQJac):
+ * inc_j = max(sqrt(uround) |y_j|, min_inc / w_j), min_inc = 1000 |h| uround N ||f||_wrms
+ * (1 if ||f|| = 0), w the error weights.  With OPT_JAC_CACHE, the call CVODE makes right
+ * after a restart (nst = 0, forced by the restart) returns the Jacobian of the previous
+ * segment while it is younger than JAC_MAX_AGE steps and the Newton iteration has not failed
+ * to converge since the restart (CVODE calls again with nst = 0 after an error-test failure
+ * of the first step too: the cached one still serves then).
+ */
+static int jac(realtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user, N_Vector tmp1,
+               N_Vector tmp2, N_Vector tmp3)
+{
+    Master *m = (Master *)user;
+    const size_t n = m->nx;
+    long int nst = 0, ncf = 0;
+    realtype h = 0.0;
+    double *yv = N_VGetArrayPointer(y), *w = N_VGetArrayPointer(tmp1);
+    double min_inc;
+    size_t i, j;
+    (void)tmp3;
+    CVodeGetNumSteps(m->cvode, &nst);
+    CVodeGetNumNonlinSolvConvFails(m->cvode, &ncf);
+    if ((m->opt & OPT_JAC_CACHE) && m->jac_valid && nst == 0 && ncf == 0 &&
+        m->jac_age < JAC_MAX_AGE) {
+        for (j = 0; j < n; ++j)
+            memcpy(SUNDenseMatrix_Column(J, (sunindextype)j), m->jac_cache + j * n,
+                   n * sizeof(double));
+        m->n_jac_reused++;
+        return 0;
+    }
+    m->n_jac++;
+    if (CVodeGetErrWeights(m->cvode, tmp1) < 0) return -1;
+    CVodeGetCurrentStep(m->cvode, &h);
+    min_inc = rosw_dq_floor(h, n, N_VWrmsNorm(fy, tmp1));
+    for (j = 0; j < n; ++j) {
+        const double yj = yv[j];
+        const double inc = rosw_dq_increment(yj, w[j], min_inc);
+        double *col = SUNDenseMatrix_Column(J, (sunindextype)j);
+        const double *fv = N_VGetArrayPointer(fy);
+        const double *f2 = N_VGetArrayPointer(tmp2);
+        yv[j] = yj + inc;
+        if (rhs(t, y, tmp2, user)) {
+            yv[j] = yj;
+            return -1;
+        }
+        yv[j] = yj;
+        for (i = 0; i < n; ++i) col[i] = (f2[i] - fv[i]) / inc;
+    }
+    for (j = 0; j < n; ++j)
+        memcpy(m->jac_cache + j * n, SUNDenseMatrix_Column(J, (sunindextype)j),
+               n * sizeof(double));
+    m->jac_valid = 1;
+    m->jac_age = 0;
+    return 0;
+}
+
+static void cvode_error(int code, const char *module, const char *function, char *msg,
+                        void *user)
+{
+    Master *m = (Master *)user;
+    if (m->error[0] == '\0') {
+        snprintf(m->error, sizeof m->error, "CVODE (%s.%s, code %d): %s", module, function,
+                 code, msg);
+    }
+}
+
+/* ---- loading and initialisation ------------------------------------------------------- */
+
+static void *sym(Master *m, Fmu *f, const char *name, int required)
+{
+    void *p = dlsym(f->lib, name);
+    if (!p && required && m->error[0] == '\0') {
+        set_error(m, "FMU '%s': %s has no function %s", f->name, f->lib_path, name);
+    }
+    return p;
+}
+
+static int load_fmu(Master *m, Fmu *f)
+{
+    Fmi2Api *a = &f->api;
+    f->lib = dlopen(f->lib_path, RTLD_NOW | RTLD_LOCAL);
+    if (!f->lib) {
+        set_error(m, "FMU '%s': cannot load %s: %s", f->name, f->lib_path, dlerror());
+        return -1;
+    }
+    if (f->fmi3) {
+        char why[256];
+        fmi3_adapter_unload(f->fns3);
+        f->fns3 = fmi3_adapter_load(f->lib, f->kind == KIND_ME, a, why, sizeof why);
+        if (!f->fns3) {
+            set_error(m, "FMU '%s': %s %s", f->name, f->lib_path, why);
+            return -1;
+        }
+        f->c = fmi3_adapter_instantiate(f->fns3, f->name, f->kind == KIND_ME, f->guid,
+                                        f->resource_uri, fmu_logger, f);
+        if (!f->c) {
+            set_error(m, "FMU '%s': fmi3Instantiate%s failed", f->name,
+                      f->kind == KIND_ME ? "ModelExchange" : "CoSimulation");
+            return -1;
+        }
+        return 0;
+    }
+#define LOAD(field, name) *(void **)(&a->field) = sym(m, f, name, 1)
+    LOAD(instantiate, "fmi2Instantiate");
+    LOAD(free_instance, "fmi2FreeInstance");
+    LOAD(setup_experiment, "fmi2SetupExperiment");
+    LOAD(enter_init, "fmi2EnterInitializationMode");
+    LOAD(exit_init, "fmi2ExitInitializationMode");
+    LOAD(terminate, "fmi2Terminate");
+    LOAD(get_real, "fmi2GetReal");
+    LOAD(get_integer, "fmi2GetInteger");
+    LOAD(get_boolean, "fmi2GetBoolean");
+    LOAD(set_real, "fmi2SetReal");
+    LOAD(set_integer, "fmi2SetInteger");
+    LOAD(set_boolean, "fmi2SetBoolean");
+    if (f->kind == KIND_ME) {
+        LOAD(set_time, "fmi2SetTime");
+        LOAD(set_states, "fmi2SetContinuousStates");
+        LOAD(get_states, "fmi2GetContinuousStates");
+        LOAD(get_nominals, "fmi2GetNominalsOfContinuousStates");
+        LOAD(get_derivatives, "fmi2GetDerivatives");
+        LOAD(get_event_indicators, "fmi2GetEventIndicators");
+        LOAD(enter_event_mode, "fmi2EnterEventMode");
+        LOAD(new_discrete_states, "fmi2NewDiscreteStates");
+        LOAD(enter_continuous_time_mode, "fmi2EnterContinuousTimeMode");
+        LOAD(completed_integrator_step, "fmi2CompletedIntegratorStep");
+    } else {
+        LOAD(do_step, "fmi2DoStep");
+    }
+#undef LOAD
+    if (m->error[0]) return -1;
+    f->cb.logger = fmu_logger;
+    f->cb.allocateMemory = calloc;
+    f->cb.freeMemory = free;
+    f->cb.stepFinished = NULL;
+    f->cb.componentEnvironment = f;
+    f->c = a->instantiate(f->name, f->kind == KIND_ME ? fmi2ModelExchange : fmi2CoSimulation,
+                          f->guid, f->resource_uri, &f->cb, fmi2False, fmi2False);
+    if (!f->c) {
+        set_error(m, "FMU '%s': fmi2Instantiate failed", f->name);
+        return -1;
+    }
+    return 0;
+}
+
+static int apply_starts(Master *m, Fmu *f, double t0)
+{
+    size_t k;
+    for (k = 0; k < f->n_starts; ++k) {
+        Ref r;
+        r.fmu = (int)(f - m->fmus);
+        r.type = f->starts[k].type;
+        r.vr = f->starts[k].vr;
+        if (write_value(m, &r, f->starts[k].value, t0)) {
+            set_error(m, "FMU '%s': cannot set start value %.9g of value reference %u "
+                      "(parameter, input or start value)", f->name, f->starts[k].value, r.vr);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* Read the outputs of CS FMUs into their slots; *changed (if given) is set when a value
+   differs from the one held before. */
+static int read_cs_slots(Master *m, double t, int only_fmu, int *changed)
+{
+    const ReadPlan *p = &m->cs_plan;
+    size_t g, k;
+    if (read_plan(m, p, only_fmu, t, m->plan_buf)) return -1;
+    for (g = 0; g < p->n_groups; ++g) {
+        if (only_fmu >= 0 && p->fmu[g] != only_fmu) continue;
+        for (k = p->start[g]; k < p->start[g + 1]; ++k) {
+            double *slot = &m->slot_value[p->order[k]];
+            if (changed && !(m->plan_buf[k] == *slot)) *changed = 1;
+            *slot = m->plan_buf[k];
+        }
+    }
+    return 0;
+}
+
+/* OPT_SAMPLED_READS: the ME outputs only CS FMUs read, once per sample instant (before
+   the inputs of the due CS FMUs are written). */
+static int read_sampled_slots(Master *m, double t)
+{
+    const ReadPlan *sp = &m->sampled_plan;
+    size_t k;
+    if (!(m->opt & OPT_SAMPLED_READS)) return 0;
+    if (read_plan(m, sp, -1, t, m->plan_buf)) return -1;
+    for (k = 0; k < sp->n; ++k) m->slot_value[sp->order[k]] = m->plan_buf[k];
+    return 0;
+}
+
+static int write_cs_ports(Master *m, double t, int only_fmu)
+{
+    size_t p;
+    WriteBatch b;
+    b.n = 0;
+    for (p = 0; p < m->n_ports; ++p) {
+        const Port *port = &m->ports[p];
+        if (m->fmus[port->ref.fmu].kind != KIND_CS) continue;
+        if (only_fmu >= 0 && port->ref.fmu != only_fmu) continue;
+        if (batch_port(m, &b, (int)p, t)) return -1;
+    }
+    return batch_flush(m, &b, t);
+}
+
+/* Event iteration of all ME FMUs at time t (FMUs in event mode on entry when enter != 0).
+   Sets *states_changed when an FMU re-initialised its states (then x is refreshed). */
+static int apply_param_events(Master *m, double t, double eps, int kind)
+{
+    size_t k;
+    for (k = 0; k < m->n_param_events; ++k) {
+        ParamEvent *e = &m->param_events[k];
+        Fmu *f = &m->fmus[e->ref.fmu];
+        if (e->done || f->kind != kind) continue;
+        if (e->t > t + eps) break;
+        if (write_value(m, &e->ref, e->value, t)) {
+            char buf[ERR_LEN];
+            snprintf(buf, sizeof buf, "%s", m->error);
+            snprintf(m->error, sizeof m->error, "scheduled parameter change at t = %.9g "
+                     "(value reference %u of '%s' to %.9g; a tunable parameter?): %.1800s",
+                     e->t, e->ref.vr, f->name, e->value, buf);
+            return -1;
+        }
+        e->done = 1;
+        m->n_param_events_done++;
+        m->jac_valid = 0;             /* the model changed: no Jacobian from before */
+        if (m->rosw) rosw_invalidate_jacobian(m->rosw);
+    }
+    return 0;
+}
+
+/* The earliest scheduled change of an ME FMU's parameter after t (INFINITY if none). */
+static double next_param_event(const Master *m, double t, double eps)
+{
+    size_t k;
+    for (k = 0; k < m->n_param_events; ++k) {
+        const ParamEvent *e = &m->param_events[k];
+        if (!e->done && m->fmus[e->ref.fmu].kind == KIND_ME && e->t > t + eps) return e->t;
+    }
+    return INFINITY;
+}
+
+static int me_event_iteration(Master *m, double t, double *x, int enter, int *terminate)
+{
+    size_t i;
+    int iter;
+    const double eps = 1e-12 * (fabs(t) > 1.0 ? fabs(t) : 1.0);
+    *terminate = 0;
+    m->cont_valid = 0;
+    m->cur_x = NULL;
+    m->n_event_iterations++;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME) continue;
+        CHECK(f, f->api.set_time(f->c, t), t);
+        if (enter) CHECK(f, f->api.enter_event_mode(f->c), t);
+    }
+    m->me_continuous = 0;
+    if (enter && apply_param_events(m, t, eps, KIND_ME)) return -1;
+    for (iter = 0; iter < 100; ++iter) {
+        int again = 0;
+        if (run_schedule(m, t)) return -1;
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            fmi2EventInfo ev;
+            if (f->kind != KIND_ME) continue;
+            memset(&ev, 0, sizeof ev);
+            CHECK(f, f->api.new_discrete_states(f->c, &ev), t);
+            if (ev.terminateSimulation) *terminate = 1;
+            if (ev.newDiscreteStatesNeeded) again = 1;
+            f->next_event_time = ev.nextEventTimeDefined ? ev.nextEventTime : INFINITY;
+        }
+        if (!again) break;
+    }
+    if (iter == 100) {
+        set_error(m, "event iteration did not converge at t = %.9g (100 iterations)", t);
+        return -1;
+    }
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME) continue;
+        CHECK(f, f->api.enter_continuous_time_mode(f->c), t);
+        if (f->nx) CHECK(f, f->api.get_states(f->c, x + f->x_off, f->nx), t);
+    }
+    m->me_continuous = 1;
+    m->cur_x = x;
+    if (run_schedule(m, t)) return -1;
+    m->cur_x = NULL;
+    m->cont_t = t;
+    if (m->nx) memcpy(m->cont_x, x, m->nx * sizeof(double));
+    m->cont_valid = 1;
+    return 0;
+}
+
+static int record_row(Master *m, double t, double *row)
+{
+    size_t k;
+    if (read_plan(m, &m->rec_plan, -1, t, m->plan_buf)) return -1;
+    for (k = 0; k < m->rec_plan.n; ++k) row[m->rec_plan.order[k]] = m->plan_buf[k];
+    return 0;
+}
+
+static double cs_next_sample(const Fmu *f, double t0)
+{
+    return t0 + (double)f->k_step * f->period;
+}
+
+/* ---- the run ---------------------------------------------------------------------------- */
+
+typedef struct {
+    SUNContext ctx;
+    void *cvode;
+    N_Vector y;
+    SUNMatrix A;
+    SUNLinearSolver LS;
+} Solver;
+
+static void solver_free(Solver *s)
+{
+    if (s->cvode) CVodeFree(&s->cvode);
+    if (s->LS) SUNLinSolFree(s->LS);
+    if (s->A) SUNMatDestroy(s->A);
+    if (s->y) N_VDestroy(s->y);
+    if (s->ctx) SUNContext_Free(&s->ctx);
+    memset(s, 0, sizeof *s);
+}
+
+static int solver_new(Master *m, Solver *s, double t0, const double *x0, double rtol,
+                      const double *atol, double max_step)
+{
+    size_t i;
+    N_Vector av = NULL;
+    if (SUNContext_Create(NULL, &s->ctx)) goto fail;
+    s->y = N_VNew_Serial((sunindextype)m->nx, s->ctx);
+    if (!s->y) goto fail;
+    for (i = 0; i < m->nx; ++i) NV_Ith_S(s->y, i) = x0[i];
+    s->cvode = CVodeCreate(CV_BDF, s->ctx);
+    if (!s->cvode) goto fail;
+    if (CVodeSetErrHandlerFn(s->cvode, cvode_error, m)) goto fail;
+    if (CVodeInit(s->cvode, rhs, t0, s->y)) goto fail;
+    if (CVodeSetUserData(s->cvode, m)) goto fail;
+    av = N_VNew_Serial((sunindextype)m->nx, s->ctx);
+    if (!av) goto fail;
+    for (i = 0; i < m->nx; ++i) NV_Ith_S(av, i) = atol[i];
+    if (CVodeSVtolerances(s->cvode, rtol, av)) goto fail;     /* CVODE copies it */
+    N_VDestroy(av);
+    av = NULL;
+    s->A = SUNDenseMatrix((sunindextype)m->nx, (sunindextype)m->nx, s->ctx);
+    if (!s->A) goto fail;
+    s->LS = SUNLinSol_Dense(s->y, s->A, s->ctx);
+    if (!s->LS) goto fail;
+    if (CVodeSetLinearSolver(s->cvode, s->LS, s->A)) goto fail;
+    if (max_step > 0.0 && CVodeSetMaxStep(s->cvode, max_step)) goto fail;
+    if (CVodeSetMaxNumSteps(s->cvode, 100000)) goto fail;
+    if (m->nz && CVodeRootInit(s->cvode, (int)m->nz, roots)) goto fail;
+    if ((m->opt & OPT_JAC_CACHE) && CVodeSetJacFn(s->cvode, jac)) goto fail;
+    m->cvode = s->cvode;
+    return 0;
+fail:
+    if (av) N_VDestroy(av);
+    if (m->error[0] == '\0') set_error(m, "CVODE could not be set up (%zu states)", m->nx);
+    return -1;
+}
+
+/* Restart CVODE at (t, x) after an event; h0 > 0: the first step (OPT_INIT_STEP). */
+/* CVODE's failure counters restart with the solver: add them up before a restart. */
+static void solver_counters(Master *m, void *cvode)
+{
+    long int ne = 0, nc = 0;
+    CVodeGetNumErrTestFails(cvode, &ne);
+    CVodeGetNumNonlinSolvConvFails(cvode, &nc);
+    m->n_err_fails += ne;
+    m->n_conv_fails += nc;
+}
+
+static int solver_restart(Master *m, Solver *s, double t, const double *x, double h0)
+{
+    size_t i;
+    for (i = 0; i < m->nx; ++i) NV_Ith_S(s->y, i) = x[i];
+    solver_counters(m, s->cvode);
+    if (!(m->opt & OPT_JAC_CACHE)) {
+        long int nje = 0;
+        CVodeGetNumJacEvals(s->cvode, &nje);     /* CVODE's own DQ Jacobian: its counter */
+        m->n_jac += nje;                         /* restarts with the solver */
+    }
+    if (CVodeReInit(s->cvode, t, s->y) < 0) return -1;
+    m->n_reinit++;
+    if ((m->opt & OPT_INIT_STEP) && h0 > 0.0 && CVodeSetInitStep(s->cvode, h0) < 0) return -1;
+    return 0;
+}
+
+/* ---- the Rosenbrock-W path (SOLVER_ROSW) ---------------------------------------------- */
+
+/* FMI 2.0 state events: an indicator's event is a change of (z > 0). */
+static int crossed(const double *a, const double *b, size_t n)
+{
+    size_t i;
+    for (i = 0; i < n; ++i)
+        if ((a[i] > 0.0) != (b[i] > 0.0)) return 1;
+    return 0;
+}
+
+/*
+ * Locate the first state event inside the accepted ROSW step (t, x_save) -> (t + h, x) whose
+ * end indicators g_new differ in sign from g_old: the Illinois variant of the secant method
+ * on the indicator that crosses first, each trial point t + tau computed by a step of size
+ * tau from the step's start with the same method (so the state at the event has the
+ * method's accuracy; no interpolant is involved).  Until the bracket is narrower than
+ * 100 eps (|t| + h) (CVODE's root tolerance).  On return x, g_new and *tau_out are those of
+ * the bracket's right end (the first point where the sign has changed).
+ */
+static int rosw_locate(Master *m, double t, double h, double *x, double *tau_out)
+{
+    const size_t nz = m->nz, nx = m->nx;
+    double lo = 0.0, hi = h, scale_lo = 1.0, scale_hi = 1.0;
+    const double ttol = 100.0 * 2.220446049250313e-16 * (fabs(t) + fabs(h));
+    double *g_lo = m->g_old, *g_hi = m->g_new;
+    double *g_mid = (double *)malloc(nz * sizeof(double));
+    double *g_lo_copy = (double *)malloc(nz * sizeof(double));
+    double *x_hi = (double *)malloc(nx * sizeof(double));
+    int last_side = 0, iter;
+    size_t i;
+    if (!g_mid || !g_lo_copy || !x_hi) {
+        free(g_mid);
+        free(g_lo_copy);
+        free(x_hi);
+        set_error(m, "out of memory");
+        return -1;
+    }
+    memcpy(g_lo_copy, g_lo, nz * sizeof(double));   /* g_old is the caller's: keep it */
+    g_lo = g_lo_copy;
+    memcpy(x_hi, x, nx * sizeof(double));
+    for (iter = 0; iter < 200 && hi - lo > ttol; ++iter) {
+        double tau = hi, err = 0.0;
+        /* the secant point of each indicator that changes sign; the earliest one */
+        for (i = 0; i < nz; ++i) {
+            if ((g_lo[i] > 0.0) == (g_hi[i] > 0.0)) continue;
+            {
+                const double a = scale_lo * g_lo[i], b = scale_hi * g_hi[i];
+                const double ti = a != b ? lo + (hi - lo) * a / (a - b) : 0.5 * (lo + hi);
+                if (ti < tau) tau = ti;
+            }
+        }
+        /* keep the trial well inside the bracket */
+        {
+            const double w = hi - lo, margin = 0.5 * ttol > 0.01 * w ? 0.5 * ttol : 0.01 * w;
+            if (tau < lo + margin) tau = lo + margin;
+            if (tau > hi - margin) tau = hi - margin;
+        }
+        if (rosw_attempt(m->rosw, rosw_rhs, m, t, m->x_save, m->f0, tau, &err) < 0) {
+            free(g_mid);
+            free(g_lo_copy);
+            free(x_hi);
+            return -1;
+        }
+        if (eval_roots(m, t + tau, m->rosw->ynew, g_mid)) {
+            free(g_mid);
+            free(g_lo_copy);
+            free(x_hi);
+            return -1;
+        }
+        if (crossed(g_lo, g_mid, nz)) {
+            hi = tau;
+            memcpy(g_hi, g_mid, nz * sizeof(double));
+            memcpy(x_hi, m->rosw->ynew, nx * sizeof(double));
+            scale_hi = 1.0;
+            if (last_side == 1) scale_lo *= 0.5;     /* Illinois: the same end kept twice */
+            last_side = 1;
+        } else {
+            lo = tau;
+            memcpy(g_lo, g_mid, nz * sizeof(double));
+            scale_lo = 1.0;
+            if (last_side == -1) scale_hi *= 0.5;
+            last_side = -1;
+        }
+    }
+    memcpy(x, x_hi, nx * sizeof(double));
+    *tau_out = hi;
+    free(g_mid);
+    free(g_lo_copy);
+    free(x_hi);
+    return 0;
+}
+
+/*
+ * After a CS sample changed held values (OPT_CONT_INPUTS, ROSW): when every changed value
+ * the ME FMUs see is a continuous-time Real input, FMI 2.0 lets the master set it in
+ * continuous-time mode; an event iteration is needed only when a discrete-time input
+ * changed or an event indicator changed its sign through the new inputs (*need_event).
+ * Otherwise the inputs are set and g_old becomes the indicators with them.
+ */
+static int sample_needs_event(Master *m, double t, const double *x, int *need_event)
+{
+    size_t p;
+    *need_event = 0;
+    for (p = 0; p < m->n_ports; ++p) {
+        const Port *port = &m->ports[p];
+        if (!port->discrete || m->fmus[port->ref.fmu].kind != KIND_ME) continue;
+        if (!m->port_known[p] || m->port_last[p] != port_value(m, port, t)) {
+            *need_event = 1;
+            return 0;
+        }
+    }
+    m->cont_valid = 0;                /* write the new inputs */
+    if (m->nz) {
+        if (eval_roots(m, t, x, m->g_new)) return -1;
+        if (crossed(m->g_old, m->g_new, m->nz)) {
+            *need_event = 1;
+            return 0;
+        }
+        memcpy(m->g_old, m->g_new, m->nz * sizeof(double));
+    } else if (set_continuous(m, t, x)) {
+        return -1;
+    }
+    return 0;
+}
+
+/* Next ZOH breakpoint strictly after t (advances the cursor past times <= t). */
+static double next_table_event(Master *m, double t, double eps)
+{
+    while (m->event_cursor < m->n_event_times && m->event_times[m->event_cursor] <= t + eps)
+        m->event_cursor++;
+    return m->event_cursor < m->n_event_times ? m->event_times[m->event_cursor] : INFINITY;
+}
+
+/*
+ * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (17
+ * numbers): rows written, RHS evaluations, CVODE steps, state events, step events, time
+ * events, CS steps, solver restarts, root-function evaluations, final time, Jacobian
+ * evaluations, Jacobian reuses after a restart, ME event iterations, parameter changes,
+ * error-test failures (ROSW: rejected steps), nonlinear-solver convergence failures, event
+ * iterations skipped after CS samples (OPT_CONT_INPUTS).
+ * Returns 0, or -1 with exo_master_error() set.
+ */
+EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, double rtol,
+                           double atol, double max_step, double *out, size_t rows,
+                           double *stats)
+{
+    Solver s;
+    double *x = NULL, *xtmp = NULL, *atol_v = NULL;
+    size_t i, row = 0;
+    double t = t0;
+    int rc = -1, terminate = 0;
+    const double eps_scale = 1e-12;
+    int any_me = 0;
+    N_Vector s_ytmp = NULL;
+    double h_seg_max = 0.0;        /* largest step of the current segment */
+
+    memset(&s, 0, sizeof s);
+    m->error[0] = '\0';
+    m->last_log[0] = '\0';
+    m->n_rhs = m->n_roots_calls = m->n_steps = m->n_state_events = m->n_step_events = 0;
+    m->n_time_events = m->n_cs_steps = m->n_reinit = 0;
+    m->n_jac = m->n_jac_reused = m->n_event_iterations = m->n_param_events_done = 0;
+    m->n_err_fails = m->n_conv_fails = m->n_skipped_iterations = 0;
+    m->event_cursor = 0;
+    m->left_limit = 0;
+    m->seg_t0 = t0;
+    m->me_continuous = 0;
+    m->cont_valid = 0;
+    m->cur_x = NULL;
+    m->jac_valid = 0;
+    m->jac_age = 0;
+    m->cvode = NULL;
+    for (i = 0; i < m->n_param_events; ++i) m->param_events[i].done = 0;
+    if (!(t_stop > t0) || !(dt_out > 0.0)) {
+        set_error(m, "need t_stop > t0 and dt_out > 0 (got t0 = %g, t_stop = %g, dt_out = %g)",
+                  t0, t_stop, dt_out);
+        return -1;
+    }
+
+    /* layout of the joint state and event-indicator vectors */
+    m->nx = m->nz = 0;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        f->x_off = m->nx;
+        f->z_off = m->nz;
+        m->nx += f->nx;
+        m->nz += f->nz;
+        f->k_step = 0;
+    }
+    free(m->slot_value);
+    free(m->cont_x);
+    free(m->port_last);
+    free(m->port_known);
+    free(m->jac_cache);
+    free(m->f0);
+    free(m->g_old);
+    free(m->g_new);
+    free(m->x_save);
+    m->f0 = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    m->x_save = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    m->g_old = (double *)calloc(m->nz ? m->nz : 1, sizeof(double));
+    m->g_new = (double *)calloc(m->nz ? m->nz : 1, sizeof(double));
+    m->slot_value = (double *)calloc(m->n_slots ? m->n_slots : 1, sizeof(double));
+    m->cont_x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    m->port_last = (double *)calloc(m->n_ports ? m->n_ports : 1, sizeof(double));
+    m->port_known = (unsigned char *)calloc(m->n_ports ? m->n_ports : 1, 1);
+    m->jac_cache = (double *)calloc(m->nx ? m->nx * m->nx : 1, sizeof(double));
+    x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    {
+        unsigned char *cs_slot = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+        unsigned char *to_me = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+        const size_t nbuf = m->n_slots > m->n_records ? m->n_slots : m->n_records;
+        int bad = !cs_slot || !to_me;
+        free(m->slot_sampled);
+        m->slot_sampled = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+        bad = bad || !m->slot_sampled;
+        for (i = 0; !bad && i < m->n_ports; ++i)
+            if (m->ports[i].src_slot >= 0 && m->fmus[m->ports[i].ref.fmu].kind == KIND_ME)
+                to_me[m->ports[i].src_slot] = 1;
+        for (i = 0; !bad && i < m->n_slots; ++i) {
+            cs_slot[i] = m->fmus[m->slots[i].fmu].kind == KIND_CS;
+            m->slot_sampled[i] = !cs_slot[i] && !to_me[i];   /* an ME output for CS inputs */
+        }
+        bad = bad || plan_reads(&m->cs_plan, m->slots, m->n_slots, cs_slot) ||
+              plan_reads(&m->sampled_plan, m->slots, m->n_slots, m->slot_sampled) ||
+              plan_reads(&m->rec_plan, m->records, m->n_records, NULL);
+        free(cs_slot);
+        free(to_me);
+        free(m->plan_buf);
+        m->plan_buf = (double *)calloc(nbuf ? nbuf : 1, sizeof(double));
+        if (bad || !m->plan_buf) {
+            set_error(m, "out of memory");
+            goto done;
+        }
+    }
+    if (!m->slot_value || !m->cont_x || !m->port_last || !m->port_known || !m->jac_cache ||
+        !x || !xtmp || !m->f0 || !m->x_save || !m->g_old || !m->g_new) {
+        set_error(m, "out of memory");
+        goto done;
+    }
+    for (i = 0; i < m->n_param_events; ++i) {
+        if (!(m->param_events[i].t > t0)) {
+            set_error(m, "a scheduled parameter change at t = %g is not after the start "
+                      "time %g (set the parameter's value instead)", m->param_events[i].t, t0);
+            goto done;
+        }
+    }
+
+    /* instantiate, start values, initialisation mode */
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (load_fmu(m, f)) goto done;
+        if (apply_starts(m, f, t0)) goto done;
+        if (check(m, f, f->api.setup_experiment(f->c, fmi2True, rtol, t0, fmi2True, t_stop),
+                  "fmi2SetupExperiment", t0)) goto done;
+        if (check(m, f, f->api.enter_init(f->c), "fmi2EnterInitializationMode", t0)) goto done;
+        f->initialized = 1;
+    }
+    /* propagate initial values (twice: CS outputs feed ME inputs and back) */
+    for (i = 0; i < 2; ++i) {
+        if (run_schedule(m, t0)) goto done;
+        if (read_cs_slots(m, t0, -1, NULL)) goto done;
+        if (read_sampled_slots(m, t0) || write_cs_ports(m, t0, -1)) goto done;
+    }
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (check(m, f, f->api.exit_init(f->c), "fmi2ExitInitializationMode", t0)) goto done;
+    }
+    if (read_cs_slots(m, t0, -1, NULL)) goto done;
+    for (i = 0; i < m->n_fmus; ++i) any_me |= m->fmus[i].kind == KIND_ME;
+    if (any_me && me_event_iteration(m, t0, x, 0, &terminate)) goto done;
+    if (!any_me && run_schedule(m, t0)) goto done;
+    /* absolute tolerances: atol times the nominal of each state (as FMPy and other FMI
+       tools scale them), so a motor speed of a few hundred rad/s and a link angle of a
+       fraction of a rad are integrated to the same relative accuracy */
+    if (m->nx) {
+        atol_v = (double *)malloc(m->nx * sizeof(double));
+        if (!atol_v) {
+            set_error(m, "out of memory");
+            goto done;
+        }
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            size_t j;
+            if (f->kind != KIND_ME || !f->nx) continue;
+            if (check(m, f, f->api.get_nominals(f->c, atol_v + f->x_off, f->nx),
+                      "fmi2GetNominalsOfContinuousStates", t0)) goto done;
+            for (j = 0; j < f->nx; ++j) {
+                const double nom = fabs(atol_v[f->x_off + j]);
+                atol_v[f->x_off + j] = atol * (nom > 0.0 && isfinite(nom) ? nom : 1.0);
+            }
+        }
+    }
+    if (m->nx && m->solver != SOLVER_CVODE) {
+        m->rosw = rosw_new(m->nx, m->solver == SOLVER_ROS23 ? &ROSW_ROS23 : &ROSW_ROS34PW2,
+                           rtol, atol, max_step);
+        if (!m->rosw) {
+            set_error(m, "out of memory (Rosenbrock-W solver, %zu states)", m->nx);
+            goto done;
+        }
+        memcpy(m->rosw->atol_v, atol_v, m->nx * sizeof(double));
+        if (m->nz && eval_roots(m, t0, x, m->g_old)) goto done;
+    } else if (m->nx) {
+        if (solver_new(m, &s, t0, x, rtol, atol_v, max_step)) goto done;
+        s_ytmp = N_VMake_Serial((sunindextype)m->nx, xtmp, s.ctx);
+        if (!s_ytmp) goto done;
+    }
+
+    while (!terminate) {
+        double t_next = t_stop, t_out, t_cs = INFINITY, t_other = INFINITY;
+        int any_cs_due = 0;
+        const double eps = eps_scale * (fabs(t) > 1.0 ? fabs(t) : 1.0);
+
+        /* 1. the CS FMUs due now step (inputs at t), outputs held from t on */
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps) any_cs_due = 1;
+        }
+        if (any_cs_due) {
+            int changed = 0;
+            /* scheduled parameter changes of CS FMUs: before their first step at or after
+               the change's time */
+            if (apply_param_events(m, t, eps, KIND_CS)) goto done;
+            if (read_sampled_slots(m, t)) goto done;
+            for (i = 0; i < m->n_fmus; ++i) {   /* Jacobi: all due FMUs see the same inputs */
+                Fmu *f = &m->fmus[i];
+                if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps &&
+                    write_cs_ports(m, t, (int)i)) goto done;
+            }
+            for (i = 0; i < m->n_fmus; ++i) {
+                Fmu *f = &m->fmus[i];
+                double h;
+                if (f->kind != KIND_CS || fabs(cs_next_sample(f, t0) - t) > eps) continue;
+                h = cs_next_sample(f, t0) + f->period - t;
+                f->k_step++;
+                if (check(m, f, f->api.do_step(f->c, t, h, fmi2True), "fmi2DoStep", t))
+                    goto done;
+                m->n_cs_steps++;
+                if (read_cs_slots(m, t, (int)i, &changed)) goto done;
+            }
+            /* the held outputs changed: an event for the ME FMUs (with OPT_MERGE_EVENTS
+               none when no held value changed and the FMUs' states are all integrated) */
+            if (any_me && (changed || !(m->opt & OPT_MERGE_EVENTS) || !m->nx)) {
+                int need_event = 1;
+                if (m->rosw && changed && (m->opt & OPT_CONT_INPUTS) &&
+                    (m->opt & OPT_MERGE_EVENTS) && m->me_continuous &&
+                    sample_needs_event(m, t, x, &need_event)) goto done;
+                if (need_event) {
+                    if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+                    if (m->rosw && m->nz && eval_roots(m, t, x, m->g_old)) goto done;
+                } else {
+                    m->n_skipped_iterations++;
+                }
+                if (m->nx && !m->rosw) {
+                    if (solver_restart(m, &s, t, x, h_seg_max)) goto done;
+                    h_seg_max = 0.0;
+                }
+                if (m->nx) m->seg_t0 = t;
+            }
+        }
+
+        /* 2. record the output instants at t (values after the events at t) */
+        while (row < rows) {
+            t_out = t0 + (double)row * dt_out;
+            if (t_out > t + eps) break;
+            if (any_me && !m->nx && run_schedule(m, t)) goto done;
+            if (record_row(m, t, out + row * m->n_records)) goto done;
+            row++;
+        }
+        if (t >= t_stop - eps || terminate) break;
+
+        /* 3. the next stop: CS sample, FMU time event, ZOH breakpoint, parameter change,
+           end */
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            if (f->kind == KIND_CS) {
+                const double ts = cs_next_sample(f, t0);
+                if (ts < t_cs) t_cs = ts;
+            } else if (f->next_event_time > t + eps && f->next_event_time < t_other) {
+                t_other = f->next_event_time;
+            }
+        }
+        {
+            const double te = next_table_event(m, t, eps);
+            const double tp = next_param_event(m, t, eps);
+            if (te < t_other) t_other = te;
+            if (tp < t_other) t_other = tp;
+        }
+        if (t_cs < t_next) t_next = t_cs;
+        if (t_other < t_next) t_next = t_other;
+
+        /* 4. integrate to t_next (or to the first state or step event before it) */
+        if (m->nx == 0) {
+            /* no continuous states: the output instants before t_next are read directly */
+            while (row < rows) {
+                t_out = t0 + (double)row * dt_out;
+                if (t_out >= t_next - eps) break;
+                m->left_limit = 1;
+                for (i = 0; i < m->n_fmus; ++i) {
+                    Fmu *f = &m->fmus[i];
+                    if (f->kind == KIND_ME &&
+                        check(m, f, f->api.set_time(f->c, t_out), "fmi2SetTime", t_out))
+                        goto done;
+                }
+                if (run_schedule(m, t_out)) goto done;
+                m->left_limit = 0;
+                if (record_row(m, t_out, out + row * m->n_records)) goto done;
+                row++;
+            }
+            t = t_next;
+            m->seg_t0 = t;
+            m->n_time_events++;
+            if (any_me && me_event_iteration(m, t, x, 1, &terminate)) goto done;
+        } else if (m->rosw) {
+            /* one-step Rosenbrock-W steps to t_next; output instants inside a step come
+               from the ode23s continuous extension (ROS34PW2: an output instant ends a
+               step), state events are located inside the step */
+            int state_event = 0, step_event = 0, time_event = 0;
+            const size_t nxb = m->nx * sizeof(double);
+            const int dense = m->solver == SOLVER_ROS23;   /* has a continuous extension */
+            for (;;) {
+                double t_lim = t_next, h_taken = 0.0, t_new;
+                if (row < rows && !dense) {
+                    t_out = t0 + (double)row * dt_out;
+                    if (t_out > t + eps && t_out < t_next - eps) t_lim = t_out;
+                }
+                m->left_limit = 1;
+                if (eval_rhs(m, t, x, m->f0)) goto done;
+                memcpy(m->x_save, x, nxb);
+                if (rosw_step(m->rosw, rosw_rhs, m, t, x, m->f0, t_lim - t, &h_taken)) {
+                    if (m->error[0] == '\0') set_error(m, "%s", m->rosw->error);
+                    {
+                        char buf[ERR_LEN];
+                        snprintf(buf, sizeof buf, "%s", m->error);
+                        snprintf(m->error, sizeof m->error,
+                                 "integration failed at t = %.9g (Rosenbrock-W): %.1900s", t,
+                                 buf);
+                    }
+                    goto done;
+                }
+                t_new = (t_lim - (t + h_taken) <= eps) ? t_lim : t + h_taken;
+                m->n_steps++;
+                if (m->nz) {
+                    if (eval_roots(m, t_new, x, m->g_new)) goto done;
+                    if (crossed(m->g_old, m->g_new, m->nz)) {
+                        double tau = 0.0;
+                        if (rosw_locate(m, t, t_new - t, x, &tau)) goto done;
+                        t_new = t + tau;
+                        state_event = 1;
+                    }
+                    memcpy(m->g_old, m->g_new, m->nz * sizeof(double));
+                }
+                /* output instants inside the step: its continuous extension (the step's
+                   stages are those of the last attempt, except after an event search, which
+                   tried other sizes: then the step to the event is made once more) */
+                if (dense && row < rows && t0 + (double)row * dt_out < t_new - eps) {
+                    const double h_step = t_new - t;
+                    if (state_event) {
+                        double err = 0.0;
+                        if (rosw_attempt(m->rosw, rosw_rhs, m, t, m->x_save, m->f0, h_step,
+                                         &err) < 0) goto done;
+                    }
+                    while (row < rows) {
+                        t_out = t0 + (double)row * dt_out;
+                        double sfrac;
+                        if (t_out >= t_new - eps) break;
+                        sfrac = (t_out - t) / h_step;
+                        rosw_dense(m->rosw, m->x_save, h_step, sfrac > 0.0 ? sfrac : 0.0, xtmp);
+                        m->left_limit = 1;
+                        if (set_continuous(m, t_out, xtmp)) goto done;
+                        if (record_row(m, t_out, out + row * m->n_records)) goto done;
+                        row++;
+                    }
+                }
+                if (set_continuous(m, t_new, x)) goto done;
+                for (i = 0; i < m->n_fmus; ++i) {
+                    Fmu *f = &m->fmus[i];
+                    fmi2Boolean enter = fmi2False, term = fmi2False;
+                    if (f->kind != KIND_ME) continue;
+                    if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter,
+                                                                     &term),
+                              "fmi2CompletedIntegratorStep", t_new)) goto done;
+                    if (enter) step_event = 1;
+                    if (term) terminate = 1;
+                }
+                m->left_limit = 0;
+                if (!state_event && t_new >= t_next - eps) time_event = 1;
+                t = t_new;
+                if (state_event || step_event || time_event || terminate) break;
+                /* an output instant at the end of a step inside the segment */
+                while (row < rows && t0 + (double)row * dt_out <= t + eps) {
+                    m->left_limit = 1;
+                    if (record_row(m, t, out + row * m->n_records)) goto done;
+                    m->left_limit = 0;
+                    row++;
+                }
+            }
+            if (time_event) t = t_next;
+            m->n_state_events += state_event;
+            m->n_step_events += step_event;
+            m->n_time_events += time_event;
+            if (!((m->opt & OPT_MERGE_EVENTS) && time_event && !state_event && !step_event &&
+                  !terminate && t_cs <= t_next && t_other > t_next + eps)) {
+                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+                /* discrete states or parameters may have changed the dynamics */
+                if (state_event || step_event || !(t_cs <= t_next)) rosw_invalidate_jacobian(m->rosw);
+                if (m->nz && eval_roots(m, t, x, m->g_old)) goto done;
+            }
+            m->seg_t0 = t;
+        } else {
+            realtype tret = t;
+            int state_event = 0, step_event = 0, time_event = 0;
+            if (CVodeSetStopTime(s.cvode, t_next) < 0) goto done;
+            for (;;) {
+                int flag;
+                realtype h_last = 0.0;
+                m->left_limit = 1;
+                flag = CVode(s.cvode, t_next, s.y, &tret, CV_ONE_STEP);
+                m->left_limit = 0;
+                if (flag < 0) {
+                    char buf[ERR_LEN];
+                    if (m->error[0] == '\0') set_error(m, "CVODE failed (flag %d)", flag);
+                    snprintf(buf, sizeof buf, "%s", m->error);
+                    snprintf(m->error, sizeof m->error, "integration failed at t = %.9g: %.1900s",
+                             (double)tret, buf);
+                    goto done;
+                }
+                m->n_steps++;
+                m->jac_age++;
+                if (CVodeGetLastStep(s.cvode, &h_last) == CV_SUCCESS && h_last > h_seg_max)
+                    h_seg_max = h_last;
+                /* output instants before tret: interpolated within the last step */
+                while (row < rows) {
+                    t_out = t0 + (double)row * dt_out;
+                    if (t_out >= (double)tret - eps) break;
+                    if (CVodeGetDky(s.cvode, t_out, 0, s_ytmp) < 0) {
+                        set_error(m, "CVODE could not interpolate at t = %.9g", t_out);
+                        goto done;
+                    }
+                    m->left_limit = 1;
+                    if (set_continuous(m, t_out, xtmp)) goto done;
+                    m->left_limit = 0;
+                    if (record_row(m, t_out, out + row * m->n_records)) goto done;
+                    row++;
+                }
+                /* the FMUs at the accepted step; step events */
+                for (i = 0; i < m->nx; ++i) x[i] = NV_Ith_S(s.y, i);
+                if (flag == CV_ROOT_RETURN) state_event = 1;
+                if (flag == CV_TSTOP_RETURN || (double)tret >= t_next - eps) time_event = 1;
+                m->left_limit = 1;
+                if (set_continuous(m, tret, x)) goto done;
+                m->left_limit = 0;
+                for (i = 0; i < m->n_fmus; ++i) {
+                    Fmu *f = &m->fmus[i];
+                    fmi2Boolean enter = fmi2False, term = fmi2False;
+                    if (f->kind != KIND_ME) continue;
+                    if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter,
+                                                                     &term),
+                              "fmi2CompletedIntegratorStep", tret)) goto done;
+                    if (enter) step_event = 1;
+                    if (term) terminate = 1;
+                }
+                if (state_event || step_event || time_event || terminate) break;
+            }
+            t = time_event ? t_next : (double)tret;
+            m->n_state_events += state_event;
+            m->n_step_events += step_event;
+            m->n_time_events += time_event;
+            /* ME event iteration at t (right limits of the signals); restart the solver.
+               With OPT_MERGE_EVENTS, a stop that is only a CS sample gets its event
+               iteration after the CS step (step 1), if the step changed a held value. */
+            if (!((m->opt & OPT_MERGE_EVENTS) && time_event && !state_event && !step_event &&
+                  !terminate && t_cs <= t_next && t_other > t_next + eps)) {
+                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
+                /* after a state or step event the FMU may have re-initialised its states
+                   (an impact, a slip): CVODE restarts at order 1 and picks its own first
+                   step; the previous segment's largest step (OPT_INIT_STEP) can be orders
+                   of magnitude too long there and ends in repeated error-test failures */
+                if (solver_restart(m, &s, t, x,
+                                   state_event || step_event ? 0.0 : h_seg_max)) goto done;
+                h_seg_max = 0.0;
+                m->seg_t0 = t;
+            } else {
+                /* the ME FMUs stay in continuous-time mode at (t, x); values at t are the
+                   left limits, equal to the right ones (no breakpoint, no event here) */
+                m->seg_t0 = t;
+            }
+        }
+    }
+    rc = 0;
+done:
+    if (s.cvode && !(m->opt & OPT_JAC_CACHE)) {
+        long int nje = 0;
+        CVodeGetNumJacEvals(s.cvode, &nje);
+        m->n_jac += nje;
+    }
+    if (s.cvode) solver_counters(m, s.cvode);
+    if (m->rosw) {
+        m->n_jac += m->rosw->n_jac;
+        m->n_err_fails += m->rosw->n_rejected;
+    }
+    if (stats) {
+        stats[0] = (double)row;
+        stats[1] = (double)m->n_rhs;
+        stats[2] = (double)m->n_steps;
+        stats[3] = (double)m->n_state_events;
+        stats[4] = (double)m->n_step_events;
+        stats[5] = (double)m->n_time_events;
+        stats[6] = (double)m->n_cs_steps;
+        stats[7] = (double)m->n_reinit;
+        stats[8] = (double)m->n_roots_calls;
+        stats[9] = t;
+        stats[10] = (double)m->n_jac;
+        stats[11] = (double)m->n_jac_reused;
+        stats[12] = (double)m->n_event_iterations;
+        stats[13] = (double)m->n_param_events_done;
+        stats[14] = (double)m->n_err_fails;
+        stats[15] = (double)m->n_conv_fails;
+        stats[16] = (double)m->n_skipped_iterations;
+    }
+    rosw_free(m->rosw);
+    m->rosw = NULL;
+    if (s_ytmp) N_VDestroy(s_ytmp);
+    solver_free(&s);
+    m->cvode = NULL;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->c) {
+            if (f->initialized) f->api.terminate(f->c);
+            f->api.free_instance(f->c);
+            f->c = NULL;
+        }
+        f->initialized = 0;
+    }
+    free(x);
+    free(xtmp);
+    free(atol_v);
+    return rc;
+}
+
+EXO_API void exo_master_free(Master *m)
+{
+    size_t i;
+    if (!m) return;
+    for (i = 0; i < m->n_fmus; ++i) {
+        free(m->fmus[i].starts);
+        fmi3_adapter_unload(m->fmus[i].fns3);
+        if (m->fmus[i].lib) dlclose(m->fmus[i].lib);
+    }
+    for (i = 0; i < m->n_tables; ++i) {
+        free(m->tables[i].t);
+        free(m->tables[i].v);
+    }
+    free(m->fmus);
+    free(m->tables);
+    free(m->slots);
+    free(m->slot_state);
+    free(m->slot_value);
+    free(m->ports);
+    free(m->schedule);
+    free(m->records);
+    free(m->event_times);
+    free(m->param_events);
+    free(m->zbuf);
+    free(m->cont_x);
+    free(m->port_last);
+    free(m->port_known);
+    free(m->jac_cache);
+    free(m->f0);
+    free(m->g_old);
+    free(m->g_new);
+    free(m->x_save);
+    plan_free(&m->rec_plan);
+    plan_free(&m->cs_plan);
+    plan_free(&m->sampled_plan);
+    free(m->slot_sampled);
+    free(m->plan_buf);
+    free(m);
+}

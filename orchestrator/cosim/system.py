@@ -1,0 +1,692 @@
+"""System descriptions: FMUs, parameters, connections, signals, noise (TOML), checked on load.
+
+A system file::
+
+    [system]
+    name = "plant_arm"
+    description = "Exoskeleton plant and human arm through the cuff"
+    start = 0.0
+    stop = 5.0
+    output_interval = 1e-3
+    signal_step = 1e-4            # grid of sampled signals (default 1e-4 s)
+    seed = 1                      # noise seed (each [[noise]] may give its own)
+    rtol = 1e-6                   # integrator tolerances, largest step (0: no limit)
+    atol = 1e-8
+    max_step = 0.0
+    solver = "auto"               # "cvode" (BDF), "ros34pw2" or "ros23" (Rosenbrock-W), or
+                                  # "auto": ros23 when CS FMUs sample the ME ones, else cvode
+
+    [fmus.plant]
+    model = "ExoskeletonPlant"    # a project model (build/fmus/fmi<version>/), or
+    # path = "some.fmu"           # an FMU file, relative to this file
+    fmi_version = "2"             # project models: "2" (default) or "3"; a path's FMU
+                                  # version is read from the file (both run natively)
+    kind = "ME"                   # "ME" (integrated by the master) or "CS" (stepped)
+    # period = 1e-3               # CS: sample period (s)
+    parameters = { M_payload = 1.1 }
+
+    [[connections]]
+    from = "plant.theta_p"
+    to = "arm.theta_p"
+
+    [[signals]]                   # drives an input (see orchestrator/cosim/signals.py)
+    to = "arm.tau_h"
+    type = "sine"
+    amplitude = 0.5
+    frequency = 1.0
+
+    [[noise]]                     # added to an input (after its connection or signal)
+    to = "arm.theta_p"
+    variance = 0.06
+    cutoff = 100.0
+
+    [record]
+    variables = ["plant.theta_p", "arm.tau_act"]
+
+    [[events]]                    # scheduled parameter change (a time event)
+    time = 20.0
+    set = "plant.M_payload"       # FMU.PARAMETER: a tunable parameter
+    value = 2.0
+
+A scheduled parameter change is applied at exactly ``time`` (start < time < stop): for a
+Model Exchange FMU the integration stops there, the FMU enters event mode, the parameter is
+set (fmi2SetReal/Integer/Boolean) and the event iteration runs before the solver restarts;
+for a Co-Simulation FMU it is set before the FMU's first step at or after ``time``. Only
+parameters with ``variability = "tunable"`` can change after initialisation (FMI 2.0).
+
+:func:`load_system` reports every problem it finds at once (:class:`SystemDescriptionError`): unknown
+FMU or variable (with the closest names), causality, type and variability mismatches,
+inputs driven twice, unconnected inputs without a start value, algebraic loops (the
+variables on the loop, from the FMUs' direct-feedthrough dependencies), incompatible sample
+periods.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import graphlib
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fmpy import read_model_description
+
+from orchestrator.common.paths import FMU_DIR
+from orchestrator.cosim.signals import (
+    NoiseSpec,
+    SignalError,
+    Table,
+    band_limited_noise,
+    signal_table,
+)
+
+
+class SystemDescriptionError(ValueError):
+    """A system description that does not hold together; ``problems`` lists every one."""
+
+    def __init__(self, source: str, problems: list[str]) -> None:
+        super().__init__(f"{source}:\n  " + "\n  ".join(problems))
+        self.problems = problems
+
+
+_SYSTEM_KEYS = {"name", "description", "start", "stop", "output_interval", "signal_step",
+                "seed", "rtol", "atol", "max_step", "solver"}
+AUTO_SAMPLED = "ros23"
+"""The integrator "auto" picks for ME states next to sampled CS FMUs (bench/bench_master.py)."""
+SOLVERS = ("auto", "cvode", "ros34pw2", "ros23")
+_FMU_KEYS = {"model", "path", "fmi_version", "kind", "period", "parameters"}
+_TOP_KEYS = {"system", "fmus", "connections", "signals", "noise", "record", "events"}
+_EVENT_KEYS = {"time", "set", "value"}
+_TYPE_NAMES = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer",
+               "Boolean": "Boolean"}
+_EXCHANGED = frozenset(_TYPE_NAMES.values())
+
+
+@dataclass
+class Var:
+    name: str
+    vr: int
+    type: str             # Real | Integer | Boolean
+    causality: str
+    variability: str
+    start: Any
+
+
+@dataclass
+class FmuInstance:
+    name: str
+    path: Path
+    fmi_version: str
+    kind: str             # ME | CS
+    period: float | None
+    parameters: dict[str, Any]
+    identifier: str
+    guid: str
+    variables: dict[str, Var]
+    n_states: int
+    n_event_indicators: int
+    depends: dict[str, set[str] | None]
+    """Output name -> the inputs it depends on directly (None: not declared, all inputs)."""
+    default_step: float | None = None
+    variable_step: bool = True
+    states: list[str] = field(default_factory=list)
+    """ME: the continuous states in the order of fmi2GetContinuousStates."""
+
+    def inputs(self) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == "input"]
+
+
+@dataclass(frozen=True)
+class Ref:
+    fmu: str
+    var: str
+
+    def __str__(self) -> str:
+        return f"{self.fmu}.{self.var}"
+
+
+@dataclass
+class System:
+    name: str
+    description: str
+    source: Path | None
+    start: float
+    stop: float
+    output_interval: float
+    signal_step: float
+    seed: int
+    rtol: float
+    atol: float
+    max_step: float
+    fmus: dict[str, FmuInstance]
+    connections: list[tuple[Ref, Ref]]
+    signals: list[tuple[Ref, Table, dict[str, Any]]]
+    noise: list[tuple[Ref, Table, NoiseSpec]]
+    record: list[Ref]
+    raw: dict[str, Any] = field(repr=False, default_factory=dict)
+    events: list[tuple[float, Ref, Any]] = field(default_factory=list)
+    """Scheduled parameter changes (time, FMU.parameter, value), sorted by time."""
+    schedule: list[tuple[str, Ref]] = field(default_factory=list)
+    """Continuous-phase order: ("get", output) and ("set", input) of the ME FMUs."""
+    solver: str = "auto"
+    """Integrator of the ME states: "cvode", "ros34pw2", "ros23" or "auto" (see
+    :attr:`integrator`)."""
+
+    @property
+    def integrator(self) -> str:
+        """The integrator that runs: ``solver``, with "auto" resolved to :data:`AUTO_SAMPLED`
+        (a one-step Rosenbrock-W method: nothing to restart at the sample instants) when Co-Simulation
+        FMUs are sampled next to ME FMUs with states, else "cvode" (BDF: long steps on free
+        motion)."""
+        if self.solver != "auto":
+            return self.solver
+        me_states = any(f.kind == "ME" and f.n_states for f in self.fmus.values())
+        sampled = any(f.kind == "CS" for f in self.fmus.values())
+        return AUTO_SAMPLED if me_states and sampled else "cvode"
+
+
+# ---------------------------------------------------------------------------------------
+
+
+def parse_value(text: str) -> Any:
+    """A --set value: TOML scalar syntax (numbers, true/false, quoted strings)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(raw: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """``--set`` assignments: ``FMU.VAR=VALUE`` (a parameter or start value) or
+    ``system.KEY=VALUE`` (stop, rtol, seed, ...)."""
+    data = copy.deepcopy(raw)
+    for item in overrides:
+        if "=" not in item:
+            raise SystemDescriptionError("--set", [f"{item!r}: expected NAME=VALUE"])
+        lhs, rhs = item.split("=", 1)
+        value = parse_value(rhs.strip())
+        parts = lhs.strip().split(".")
+        if len(parts) != 2 or not all(parts):
+            raise SystemDescriptionError("--set", [f"{lhs!r}: expected FMU.VARIABLE or system.KEY"])
+        owner, key = parts
+        if owner == "system":
+            data.setdefault("system", {})[key] = value
+        else:
+            fmus = data.get("fmus", {})
+            if owner not in fmus:
+                known = ", ".join(sorted(fmus)) or "none"
+                raise SystemDescriptionError("--set", [f"{lhs!r}: no FMU {owner!r} in the system ({known})"])
+            fmus[owner].setdefault("parameters", {})[key] = value
+    return data
+
+
+def _closest(name: str, options: Sequence[str]) -> str:
+    near = difflib.get_close_matches(name, list(options), n=3)
+    return f" (did you mean {', '.join(near)}?)" if near else ""
+
+
+def _read_fmu(name: str, spec: Mapping[str, Any], base: Path, problems: list[str]
+              ) -> FmuInstance | None:
+    where = f"fmus.{name}"
+    for key in sorted(set(spec) - _FMU_KEYS):
+        problems.append(f"{where}: unknown key {key!r} (allowed: {', '.join(sorted(_FMU_KEYS))})")
+    kind = spec.get("kind", "ME")
+    if kind not in ("ME", "CS"):
+        problems.append(f"{where}: kind must be 'ME' or 'CS', got {kind!r}")
+        return None
+    version = str(spec.get("fmi_version", "2"))
+    if "model" in spec and "path" in spec:
+        problems.append(f"{where}: give 'model' (a project model) or 'path' (an FMU file), "
+                        "not both")
+        return None
+    if "model" in spec:
+        path = FMU_DIR / f"fmi{version}" / f"{spec['model']}.fmu"
+        if version not in ("2", "3"):
+            problems.append(f"{where}: fmi_version must be '2' or '3', got {version!r}")
+            return None
+        if not path.is_file():
+            known = sorted(p.stem for p in (FMU_DIR / f"fmi{version}").glob("*.fmu"))
+            problems.append(f"{where}: unknown FMU: no project model {spec['model']!r} "
+                            f"({path} does not exist; build with `exo build fmus`)"
+                            f"{_closest(str(spec['model']), known)}")
+            return None
+    elif "path" in spec:
+        path = Path(str(spec["path"]))
+        if not path.is_absolute():
+            path = base / path
+        if not path.is_file():
+            problems.append(f"{where}: unknown FMU: {path} does not exist")
+            return None
+    else:
+        problems.append(f"{where}: needs 'model' (a project model name) or 'path'")
+        return None
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:  # noqa: BLE001 - any unreadable FMU is a user error here
+        problems.append(f"{where}: cannot read {path}: {exc}")
+        return None
+    version = "3" if md.fmiVersion.startswith("3") else "2"
+    iface = md.modelExchange if kind == "ME" else md.coSimulation
+    if iface is None:
+        problems.append(f"{where}: {path} has no {'Model Exchange' if kind == 'ME' else 'Co-Simulation'}"
+                        " interface")
+        return None
+    variables = {
+        v.name: Var(v.name, int(v.valueReference),
+                    # an FMI 3.0 array variable is not a scalar the master can exchange
+                    f"{v.type}[]" if getattr(v, "dimensions", None) else
+                    _TYPE_NAMES.get(v.type, v.type), v.causality, v.variability, v.start)
+        for v in md.modelVariables
+    }
+    inputs = {n for n, v in variables.items() if v.causality == "input"}
+    depends: dict[str, set[str] | None] = {}
+    for out in md.outputs:
+        deps = out.dependencies
+        depends[out.variable.name] = (None if deps is None
+                                      else {d.name for d in deps if d.name in inputs})
+    period = spec.get("period")
+    if kind == "CS":
+        if period is None:
+            problems.append(f"{where}: a Co-Simulation FMU needs 'period' (its sample period, s)")
+        elif not isinstance(period, (int, float)) or isinstance(period, bool) or not period > 0:
+            problems.append(f"{where}: 'period' must be a number > 0, got {period!r}")
+            period = None
+    elif period is not None:
+        problems.append(f"{where}: 'period' applies to Co-Simulation FMUs only (kind = 'CS')")
+        period = None
+    params = spec.get("parameters", {})
+    if not isinstance(params, dict):
+        problems.append(f"{where}: 'parameters' must be a table")
+        params = {}
+    de = md.defaultExperiment
+    return FmuInstance(
+        name=name, path=path.resolve(), fmi_version=version, kind=kind,
+        period=None if period is None else float(period), parameters=dict(params),
+        identifier=iface.modelIdentifier, guid=md.guid, variables=variables,
+        n_states=len(md.derivatives) if kind == "ME" else 0,
+        n_event_indicators=(md.numberOfEventIndicators or 0) if kind == "ME" else 0,
+        depends=depends,
+        default_step=None if de is None or de.stepSize is None else float(de.stepSize),
+        variable_step=bool(getattr(md.coSimulation, "canHandleVariableCommunicationStepSize",
+                                   True)) if md.coSimulation else True,
+        states=[d.variable.derivative.name for d in md.derivatives
+                if d.variable.derivative is not None] if kind == "ME" else [],
+    )
+
+
+def _ref(text: Any, fmus: Mapping[str, FmuInstance], where: str, problems: list[str]
+         ) -> tuple[Ref, Var] | None:
+    if not isinstance(text, str) or text.count(".") < 1:
+        problems.append(f"{where}: {text!r} is not FMU.VARIABLE")
+        return None
+    fmu, var = text.split(".", 1)
+    if fmu not in fmus:
+        problems.append(f"{where}: unknown FMU {fmu!r}{_closest(fmu, list(fmus))}")
+        return None
+    v = fmus[fmu].variables.get(var)
+    if v is None:
+        problems.append(f"{where}: FMU {fmu!r} has no variable {var!r}"
+                        f"{_closest(var, list(fmus[fmu].variables))}")
+        return None
+    if v.type not in _EXCHANGED:
+        problems.append(f"{where}: {fmu}.{var} is of type {v.type}; the native master "
+                        "exchanges scalar Real, Integer and Boolean variables (FMI 3.0: "
+                        "Float64, Int32, Boolean)")
+        return None
+    return Ref(fmu, var), v
+
+
+def _check_value(v: Var, value: Any) -> str | None:
+    if v.type == "Real":
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
+            math.isfinite(float(value))
+        return None if ok else f"a Real needs a finite number, got {value!r}"
+    if v.type == "Integer":
+        return None if isinstance(value, int) and not isinstance(value, bool) else \
+            f"an Integer needs an integer, got {value!r}"
+    if v.type == "Boolean":
+        return None if isinstance(value, bool) else f"a Boolean needs true/false, got {value!r}"
+    return f"type {v.type} is not supported"
+
+
+def load_system(path: str | Path, overrides: Sequence[str] = ()) -> System:
+    """Read, override (``--set``) and check a system file."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SystemDescriptionError(str(path), [f"cannot read: {exc}"]) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise SystemDescriptionError(str(path), [f"not valid TOML: {exc}"]) from exc
+    return build_system(apply_overrides(raw, overrides), source=path)
+
+
+def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
+    """Check a system description (parsed TOML) and resolve it."""
+    problems: list[str] = []
+    label = str(source) if source else "system"
+    base = source.parent if source else Path.cwd()
+    for key in sorted(set(raw) - _TOP_KEYS):
+        problems.append(f"unknown top-level key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})")
+    sysd = dict(raw.get("system", {}))
+    for key in sorted(set(sysd) - _SYSTEM_KEYS):
+        problems.append(f"system: unknown key {key!r} (allowed: {', '.join(sorted(_SYSTEM_KEYS))})")
+
+    def num(key: str, default: float | None) -> float:
+        val = sysd.get(key, default)
+        if val is None:
+            problems.append(f"system: '{key}' is required")
+            return math.nan
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+            problems.append(f"system: '{key}' must be a finite number, got {val!r}")
+            return math.nan
+        return float(val)
+
+    start, stop = num("start", 0.0), num("stop", None)
+    dt_out, dt_sig = num("output_interval", 1e-3), num("signal_step", 1e-4)
+    rtol, atol, max_step = num("rtol", 1e-6), num("atol", 1e-8), num("max_step", 0.0)
+    seed = sysd.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        problems.append(f"system: 'seed' must be an integer >= 0, got {seed!r}")
+        seed = 0
+    if stop <= start:
+        problems.append(f"system: stop ({stop}) must be greater than start ({start})")
+    for key, val in (("output_interval", dt_out), ("signal_step", dt_sig), ("rtol", rtol),
+                     ("atol", atol)):
+        if not val > 0:
+            problems.append(f"system: '{key}' must be > 0, got {val}")
+    if max_step < 0:
+        problems.append("system: 'max_step' must be >= 0 (0: no limit)")
+    solver = sysd.get("solver", "auto")
+    if solver not in SOLVERS:
+        problems.append(f"system: 'solver' must be one of {', '.join(map(repr, SOLVERS))}, "
+                        f"got {solver!r}")
+        solver = "auto"
+
+    fmus: dict[str, FmuInstance] = {}
+    fmu_specs = raw.get("fmus", {})
+    if not isinstance(fmu_specs, dict) or not fmu_specs:
+        problems.append("fmus: a system needs at least one FMU ([fmus.NAME])")
+        fmu_specs = {}
+    for name, spec in fmu_specs.items():
+        if not isinstance(spec, dict):
+            problems.append(f"fmus.{name}: must be a table")
+            continue
+        inst = _read_fmu(name, spec, base, problems)
+        if inst is not None:
+            fmus[name] = inst
+
+    # parameters and start values
+    for inst in fmus.values():
+        for pname, value in inst.parameters.items():
+            v = inst.variables.get(pname)
+            where = f"fmus.{inst.name}.parameters.{pname}"
+            if v is None:
+                problems.append(f"{where}: FMU {inst.name!r} has no variable {pname!r}"
+                                f"{_closest(pname, list(inst.variables))}")
+                continue
+            if v.causality not in ("parameter", "input") and v.start is None:
+                problems.append(f"{where}: causality mismatch: {pname!r} is a "
+                                f"{v.causality} without a start value; only parameters, "
+                                "inputs and variables with an exact start can be set")
+                continue
+            if v.causality in ("calculatedParameter", "independent"):
+                problems.append(f"{where}: causality mismatch: {pname!r} is a "
+                                f"{v.causality} and cannot be set")
+                continue
+            if (err := _check_value(v, value)) is not None:
+                problems.append(f"{where}: type mismatch: {err}")
+
+    driven: dict[Ref, str] = {}
+
+    def drive(ref: Ref, by: str, where: str) -> None:
+        if ref in driven:
+            problems.append(f"{where}: input {ref} is already driven by {driven[ref]}")
+        else:
+            driven[ref] = by
+
+    connections: list[tuple[Ref, Ref]] = []
+    for k, c in enumerate(raw.get("connections", [])):
+        where = f"connections[{k}]"
+        if not isinstance(c, dict) or set(c) != {"from", "to"}:
+            problems.append(f"{where}: needs exactly 'from' and 'to'")
+            continue
+        src, dst = _ref(c["from"], fmus, where, problems), _ref(c["to"], fmus, where, problems)
+        if src is None or dst is None:
+            continue
+        (sref, sv), (dref, dv) = src, dst
+        if sv.causality != "output":
+            problems.append(f"{where}: causality mismatch: {sref} is a {sv.causality}, a "
+                            "connection starts at an output")
+            continue
+        if dv.causality != "input":
+            problems.append(f"{where}: causality mismatch: {dref} is a {dv.causality}, a "
+                            "connection ends at an input")
+            continue
+        if sv.type != dv.type:
+            problems.append(f"{where}: type mismatch: {sref} is {sv.type}, {dref} is {dv.type}")
+            continue
+        if (dv.variability == "discrete" and sv.variability == "continuous"
+                and fmus[sref.fmu].kind == "ME" and fmus[dref.fmu].kind == "ME"):
+            problems.append(f"{where}: variability mismatch: continuous output {sref} cannot "
+                            f"drive the discrete input {dref} (it may change only at events)")
+            continue
+        drive(dref, f"connection from {sref}", where)
+        connections.append((sref, dref))
+
+    signals: list[tuple[Ref, Table, dict[str, Any]]] = []
+    for k, s in enumerate(raw.get("signals", [])):
+        where = f"signals[{k}]"
+        if not isinstance(s, dict):
+            problems.append(f"{where}: must be a table")
+            continue
+        r = _ref(s.get("to"), fmus, where, problems)
+        if r is None:
+            continue
+        ref, v = r
+        if v.causality != "input":
+            problems.append(f"{where}: causality mismatch: {ref} is a {v.causality}; signals "
+                            "drive inputs (set parameters under [fmus.NAME.parameters])")
+            continue
+        if v.type != "Real" and s.get("type") not in ("constant", "step", "csv"):
+            problems.append(f"{where}: type mismatch: {ref} is {v.type}; only constant, step "
+                            "and csv signals drive non-Real inputs")
+            continue
+        try:
+            table = signal_table(s, start, stop, dt_sig, where, base)
+        except SignalError as exc:
+            problems.append(str(exc))
+            continue
+        if v.variability == "discrete" and table.mode == "linear" and \
+                fmus[ref.fmu].kind == "ME":
+            problems.append(f"{where}: variability mismatch: the discrete input {ref} cannot "
+                            "follow a continuously interpolated signal")
+            continue
+        drive(ref, f"a {s.get('type')} signal", where)
+        signals.append((ref, table, dict(s)))
+
+    noise: list[tuple[Ref, Table, NoiseSpec]] = []
+    for k, n in enumerate(raw.get("noise", [])):
+        where = f"noise[{k}]"
+        if not isinstance(n, dict):
+            problems.append(f"{where}: must be a table")
+            continue
+        extra = set(n) - {"to", "variance", "cutoff", "seed", "oversample"}
+        if extra:
+            problems.append(f"{where}: unknown key(s) {', '.join(sorted(extra))}")
+        r = _ref(n.get("to"), fmus, where, problems)
+        if r is None:
+            continue
+        ref, v = r
+        if v.causality != "input" or v.type != "Real":
+            problems.append(f"{where}: noise is added to Real inputs; {ref} is a {v.type} "
+                            f"{v.causality}")
+            continue
+        if v.variability == "discrete" and fmus[ref.fmu].kind == "ME":
+            problems.append(f"{where}: variability mismatch: {ref} is a discrete input")
+            continue
+        if any(r2 == ref for r2, _, _ in noise):
+            problems.append(f"{where}: {ref} already has noise")
+            continue
+        try:
+            spec = NoiseSpec(variance=float(n.get("variance", math.nan)),
+                             cutoff=float(n.get("cutoff", math.nan)),
+                             seed=int(n.get("seed", seed * 1000 + k)),
+                             oversample=float(n.get("oversample", 5.0)))
+            noise.append((ref, band_limited_noise(spec, start, stop), spec))
+        except (SignalError, TypeError, ValueError) as exc:
+            problems.append(f"{where}: {exc}")
+
+    # unconnected inputs need a start value
+    for inst in fmus.values():
+        for iname in inst.inputs():
+            ref = Ref(inst.name, iname)
+            if ref in driven or iname in inst.parameters:
+                continue
+            if inst.variables[iname].start is None:
+                problems.append(f"input {ref} is not connected and has no start value "
+                                f"(connect it, drive it with a signal or set it under "
+                                f"[fmus.{inst.name}.parameters])")
+
+    # sample periods
+    periods = sorted((inst.period, inst.name) for inst in fmus.values()
+                     if inst.kind == "CS" and inst.period)
+    if periods:
+        base_p, base_name = periods[0]
+        for p, name in periods[1:]:
+            ratio = p / base_p
+            if abs(ratio - round(ratio)) > 1e-9 * ratio:
+                problems.append(f"incompatible sample periods: {name} ({p} s) is not an "
+                                f"integer multiple of {base_name} ({base_p} s)")
+        for p, name in periods:
+            inst = fmus[name]
+            if not inst.variable_step and inst.default_step and \
+                    abs(p - inst.default_step) > 1e-12 * p:
+                problems.append(f"incompatible sample periods: {name} runs at a fixed "
+                                f"step of {inst.default_step} s (its DefaultExperiment), "
+                                f"the system asks for {p} s")
+
+    record: list[Ref] = []
+    rec = raw.get("record", {})
+    names = rec.get("variables", []) if isinstance(rec, dict) else None
+    if not isinstance(names, list):
+        problems.append("record: 'variables' must be a list of FMU.VARIABLE")
+        names = []
+    for k, text in enumerate(names):
+        r = _ref(text, fmus, f"record.variables[{k}]", problems)
+        if r is not None:
+            record.append(r[0])
+
+    events: list[tuple[float, Ref, Any]] = []
+    ev_specs = raw.get("events", [])
+    if not isinstance(ev_specs, list):
+        problems.append("events: must be an array of tables ([[events]])")
+        ev_specs = []
+    for k, e in enumerate(ev_specs):
+        where = f"events[{k}]"
+        if not isinstance(e, dict):
+            problems.append(f"{where}: must be a table with time, set, value")
+            continue
+        for key in sorted(set(e) - _EVENT_KEYS):
+            problems.append(f"{where}: unknown key {key!r} (allowed: time, set, value)")
+        missing = sorted(_EVENT_KEYS - set(e))
+        if missing:
+            problems.append(f"{where}: missing {', '.join(missing)} (a parameter change "
+                            "needs time = T, set = \"FMU.PARAMETER\", value = V)")
+            continue
+        when = e["time"]
+        if isinstance(when, bool) or not isinstance(when, (int, float)) or \
+                not math.isfinite(when):
+            problems.append(f"{where}: 'time' must be a finite number, got {when!r}")
+            continue
+        if not start < when < stop:
+            problems.append(f"{where}: time {when} is outside the run (start {start} < time "
+                            f"< stop {stop}; at the start set the parameter's value "
+                            "instead)")
+            continue
+        r = _ref(e["set"], fmus, where, problems)
+        if r is None:
+            continue
+        ref, v = r
+        if v.causality != "parameter":
+            problems.append(f"{where}: causality mismatch: {ref} is a {v.causality}; "
+                            "scheduled changes set parameters (drive inputs with [[signals]])")
+            continue
+        if v.variability != "tunable":
+            problems.append(f"{where}: {ref} is not tunable (variability {v.variability!r}): "
+                            "FMI 2.0 allows changing only tunable parameters after "
+                            "initialisation")
+            continue
+        if (err := _check_value(v, e["value"])) is not None:
+            problems.append(f"{where}: type mismatch: {err}")
+            continue
+        events.append((float(when), ref, e["value"]))
+    events.sort(key=lambda ev: ev[0])
+
+    system = System(
+        name=str(sysd.get("name", source.stem if source else "system")),
+        description=str(sysd.get("description", "")), source=source, start=start, stop=stop,
+        output_interval=dt_out, signal_step=dt_sig, seed=int(seed), rtol=rtol, atol=atol,
+        max_step=max_step, fmus=fmus, connections=connections, signals=signals, noise=noise,
+        record=record, raw=dict(raw), events=events, solver=str(solver),
+    )
+    if not problems:
+        try:
+            system.schedule = continuous_schedule(system)
+        except AlgebraicLoopError as exc:
+            problems.append(str(exc))
+    if problems:
+        raise SystemDescriptionError(label, problems)
+    return system
+
+
+class AlgebraicLoopError(ValueError):
+    """Connections and direct feedthrough close a loop; ``loop`` lists its variables."""
+
+    def __init__(self, loop: list[str]) -> None:
+        super().__init__("algebraic loop: " + " -> ".join(loop) + " (an output depends "
+                         "directly on an input that depends on the output; break it with a "
+                         "state, e.g. a spring-damper, or a sampled FMU)")
+        self.loop = loop
+
+
+def continuous_schedule(system: System) -> list[tuple[str, Ref]]:
+    """Order of reads ("get", ME output) and writes ("set", ME input) so that every value is
+    read after everything it depends on (connections, declared direct feedthrough; an
+    output without declared dependencies depends on every input of its FMU). CS FMUs hold
+    their outputs, so they never close a loop. Raises :class:`AlgebraicLoopError`."""
+    fm = system.fmus
+    graph: dict[tuple[str, Ref], set[tuple[str, Ref]]] = {}
+    me_inputs_driven = {dst for _, dst in system.connections if fm[dst.fmu].kind == "ME"}
+    me_inputs_driven |= {r for r, _, _ in system.signals if fm[r.fmu].kind == "ME"}
+    me_inputs_driven |= {r for r, _, _ in system.noise if fm[r.fmu].kind == "ME"}
+    sources = {src for src, _ in system.connections if fm[src.fmu].kind == "ME"}
+    for r in sorted(me_inputs_driven, key=str):
+        graph.setdefault(("set", r), set())
+    for src, dst in system.connections:
+        if fm[src.fmu].kind == "ME":
+            graph.setdefault(("get", src), set())
+            if fm[dst.fmu].kind == "ME":
+                graph[("set", dst)].add(("get", src))
+    for src in sources:
+        inst = fm[src.fmu]
+        deps = inst.depends.get(src.var)
+        inputs = inst.inputs() if deps is None else sorted(deps)
+        for i in inputs:
+            node = ("set", Ref(src.fmu, i))
+            if node in graph:
+                graph[("get", src)].add(node)
+    try:
+        order = list(graphlib.TopologicalSorter(graph).static_order())
+    except graphlib.CycleError as exc:
+        cycle = exc.args[1]
+        names = []
+        for _, ref in reversed(cycle):
+            if not names or names[-1] != str(ref):
+                names.append(str(ref))
+        raise AlgebraicLoopError(names) from None
+    return order

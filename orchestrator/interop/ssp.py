@@ -1,0 +1,397 @@
+"""Export of a system description to SSP 1.0 (System Structure and Parameterization).
+
+:func:`export_ssp` writes a ``.ssp`` archive (a zip) from a system file
+(:mod:`orchestrator.cosim.system`) or a scenario (:mod:`orchestrator.scenarios.definition`, one of its runs),
+so that other tools (FMPy's SSP support, libcosim, commercial SSP importers) load the same
+system::
+
+    SystemStructure.ssd          the system (SSP 1.0, SystemStructureDescription.xsd)
+    resources/<Model>.fmu        every FMU of the system, once per distinct file
+    resources/<instance>.ssv     with ``parameter_files=True``: one parameter set per FMU
+                                 (SystemStructureParameterValues.xsd); by default the
+                                 parameter sets are inline in the .ssd
+
+What the .ssd carries:
+
+- one ``Component`` per FMU instance (``source="resources/<Model>.fmu"``,
+  ``implementation="ModelExchange"`` or ``"CoSimulation"`` after the system's ``kind``), with
+  a ``Connector`` for every input, output, parameter and calculated parameter of the FMU
+  (kind, ``ssc:Real``/``Integer``/``Boolean`` type, unit) and ``ssd:Units`` for the units
+  they use (the FMUs' own unit definitions);
+- one ``Connection`` per ``[[connections]]`` entry;
+- a ``ParameterBinding`` per FMU with the system's values (``[fmus.NAME.parameters]``:
+  parameters and the start values of inputs; SSP 1.0 binds both, see the XSD's
+  ParameterBinding documentation: inputs or variables with initial exact/approx);
+- ``DefaultExperiment`` (start, stop) with two annotations: ``com.opensimulationplatform``
+  (``osp:FixedStepAlgorithm baseStepSize`` = the smallest Co-Simulation period, or the output
+  interval when there is none, and ``osp:StepSizeHint`` per CS component with its period;
+  libcosim reads these) and ``org.exo-toolchain.system`` (output interval, tolerances,
+  sample periods: what our master needs and SSP 1.0 has no element for).
+
+What SSP 1.0 cannot carry, and what becomes of it (each listed in :attr:`SspExport.warnings`
+and in an ``org.exo-toolchain.unexported`` annotation of the System):
+
+- ``[[signals]]`` (sine, chirp, ramp, poly5, csv, steps inside the run) have no SSP
+  equivalent: the input they drive is left **unconnected at its start value** (the system's
+  start value if it sets one, else the FMU's). A signal that is constant over the whole run
+  (``constant``, a ``step`` at or before the start) is exported exactly, as the input's start
+  value, and reported as such;
+- ``[[noise]]`` is dropped (the connection or start value of its input stays);
+- ``[[events]]`` (scheduled changes of tunable parameters) are dropped: the parameter keeps
+  its value from the start;
+- ``[record]`` and ``signal_step`` have no meaning outside our master.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import tomllib
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from xml.etree import ElementTree as ET
+
+from fmpy import read_model_description
+
+from orchestrator.common.paths import BUILD_DIR
+from orchestrator.cosim.system import (
+    FmuInstance,
+    Ref,
+    System,
+    SystemDescriptionError,
+    Var,
+    apply_overrides,
+    build_system,
+)
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "exo": "urn:exo-toolchain:ssp",
+}
+for _prefix, _uri in NS.items():
+    ET.register_namespace(_prefix, _uri)
+
+SSD_NAME = "SystemStructure.ssd"
+FMU_MIME = "application/x-fmu-sharedlibrary"
+CONNECTOR_KINDS = ("input", "output", "parameter", "calculatedParameter")
+OSP_ANNOTATION = "com.opensimulationplatform"
+EXO_SYSTEM_ANNOTATION = "org.exo-toolchain.system"
+EXO_UNEXPORTED_ANNOTATION = "org.exo-toolchain.unexported"
+
+
+class SspExportError(ValueError):
+    """The system cannot be exported (the message names the problem)."""
+
+
+@dataclass
+class Unexported:
+    """An input whose driver has no SSP equivalent."""
+
+    ref: Ref
+    driver: str          # "sine signal", "noise", ...
+    start: Any           # the value it is left at in the SSP (None: the FMU has none)
+
+
+@dataclass
+class SspExport:
+    path: Path
+    system: System
+    unconnected: list[Unexported] = field(default_factory=list)
+    """Inputs driven by signals in our system, left unconnected at their start values."""
+    exact_signals: list[tuple[Ref, Any]] = field(default_factory=list)
+    """Signals constant over the run, exported as the input's start value."""
+    dropped_noise: list[Ref] = field(default_factory=list)
+    dropped_events: list[tuple[float, Ref, Any]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _fmt_value(var: Var, value: Any) -> str:
+    if var.type == "Real":
+        return repr(float(value))
+    if var.type == "Integer":
+        return str(int(value))
+    if var.type == "Boolean":
+        if isinstance(value, str):
+            return "true" if value.strip().lower() in ("true", "1") else "false"
+        return "true" if bool(value) else "false"
+    raise SspExportError(f"{var.name}: type {var.type} has no SSP 1.0 export here")
+
+
+def _start_of(inst: FmuInstance, name: str) -> Any:
+    """The value an input starts at: the system's, else the FMU's start (typed)."""
+    if name in inst.parameters:
+        return inst.parameters[name]
+    var = inst.variables[name]
+    if var.start is None:
+        return None
+    text = str(var.start)
+    if var.type == "Real":
+        return float(text)
+    if var.type == "Integer":
+        return int(text)
+    return text.strip().lower() in ("true", "1")
+
+
+# ---- loading -----------------------------------------------------------------------------
+
+
+def load_exportable(source: str | Path, overrides: Sequence[str] = (), run: str | None = None
+                    ) -> System:
+    """A system file, or a scenario (name or file; ``run`` picks one of its ``[[runs]]``,
+    default the first), with ``--set`` overrides applied and checked."""
+    path = Path(source)
+    if path.suffix == ".toml" and not path.is_file():
+        raise SspExportError(f"{path}: no such system or scenario file")
+    if path.suffix == ".toml":
+        try:
+            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as exc:
+            raise SystemDescriptionError(str(path), [f"not valid TOML: {exc}"]) from exc
+        if "scenario" not in raw:
+            if run is not None:
+                raise SspExportError(f"{path}: --run applies to scenarios; this is a system file")
+            return build_system(apply_overrides(raw, overrides), source=path)
+    from orchestrator.scenarios.definition import load_scenario
+
+    scen = load_scenario(source)
+    names = [n for n, _ in scen.runs]
+    if run is None:
+        run = names[0]
+    if run not in names:
+        raise SspExportError(f"scenario {scen.name}: no run {run!r} (runs: {', '.join(names)})")
+    sets = dict(scen.runs)[run]
+    system = build_system(apply_overrides(scen.system_raw, [*sets, *overrides]), source=scen.path)
+    if len(names) > 1 or run != "main":
+        system.name = f"{system.name}.{run}"
+    return system
+
+
+# ---- the .ssd ----------------------------------------------------------------------------
+
+
+def _units(fmus: dict[str, FmuInstance]) -> dict[str, Any]:
+    units: dict[str, Any] = {}
+    for inst in fmus.values():
+        md = read_model_description(str(inst.path))
+        for u in md.unitDefinitions:
+            units.setdefault(u.name, u.baseUnit)
+    return units
+
+
+def _var_units(inst: FmuInstance) -> dict[str, str]:
+    md = read_model_description(str(inst.path))
+    out: dict[str, str] = {}
+    for v in md.modelVariables:
+        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+        if unit:
+            out[v.name] = unit
+    return out
+
+
+def _parameter_set(inst: FmuInstance, values: dict[str, Any], units: dict[str, str]
+                   ) -> ET.Element:
+    pset = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": inst.name})
+    params = ET.SubElement(pset, _q("ssv", "Parameters"))
+    for name in sorted(values):
+        var = inst.variables[name]
+        p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": name})
+        attrs = {"value": _fmt_value(var, values[name])}
+        if var.type == "Real" and name in units:
+            attrs["unit"] = units[name]
+        ET.SubElement(p, _q("ssv", var.type), attrs)
+    return pset
+
+
+def _annotation(parent: ET.Element, kind: str) -> ET.Element:
+    anns = parent.find(_q("ssd", "Annotations"))
+    if anns is None:
+        anns = ET.SubElement(parent, _q("ssd", "Annotations"))
+    return ET.SubElement(anns, _q("ssc", "Annotation"), {"type": kind})
+
+
+def _resource_names(fmus: dict[str, FmuInstance]) -> dict[str, str]:
+    """FMU instance -> resources/<file>.fmu; instances of one file share it."""
+    by_path: dict[Path, str] = {}
+    used: set[str] = set()
+    out: dict[str, str] = {}
+    for name, inst in fmus.items():
+        if inst.path not in by_path:
+            base = inst.path.name
+            if base in used:
+                base = f"{name}_{base}"
+            used.add(base)
+            by_path[inst.path] = f"resources/{base}"
+        out[name] = by_path[inst.path]
+    return out
+
+
+def base_step(system: System) -> float:
+    """libcosim's fixed master step: the smallest CS period, else the output interval."""
+    periods = [i.period for i in system.fmus.values() if i.kind == "CS" and i.period]
+    return min(periods) if periods else system.output_interval
+
+
+def export_ssp(source: str | Path | System, out: str | Path | None = None,
+               overrides: Sequence[str] = (), run: str | None = None,
+               parameter_files: bool = False) -> SspExport:
+    """Write ``source`` (a system or scenario file, a scenario name, or a loaded
+    :class:`~orchestrator.cosim.system.System`) as an SSP 1.0 archive; default
+    ``build/ssp/<system>.ssp``. Returns what was exported and what could not be."""
+    if out is not None and Path(out).suffix != ".ssp":
+        raise SspExportError(f"{out}: an SSP archive's name ends in .ssp")
+    if isinstance(source, System):
+        if overrides or run is not None:
+            raise SspExportError("overrides and run apply to files; the System is already loaded")
+        system = source
+    else:
+        system = load_exportable(source, overrides, run)
+    path = Path(out) if out is not None else BUILD_DIR / "ssp" / f"{system.name}.ssp"
+    result = SspExport(path=path, system=system)
+
+    # ---- what SSP cannot carry; constant signals become start values
+    values = {name: dict(inst.parameters) for name, inst in system.fmus.items()}
+    for ref, table, spec in system.signals:
+        inst = system.fmus[ref.fmu]
+        var = inst.variables[ref.var]
+        kind = str(spec.get("type"))
+        if len(table.v) and all(float(x) == float(table.v[0]) for x in table.v):
+            value: Any = float(table.v[0])
+            if var.type == "Integer":
+                value = round(value)
+            elif var.type == "Boolean":
+                value = value != 0.0
+            values[ref.fmu][ref.var] = value
+            result.exact_signals.append((ref, value))
+        else:
+            result.unconnected.append(Unexported(ref, f"{kind} signal", _start_of(inst, ref.var)))
+    result.dropped_noise = [ref for ref, _, _ in system.noise]
+    result.dropped_events = list(system.events)
+    for u in result.unconnected:
+        result.warnings.append(
+            f"{u.ref}: driven by a {u.driver} in the system; SSP 1.0 has no signal "
+            f"sources, left unconnected at its start value {u.start!r}")
+    for ref in result.dropped_noise:
+        result.warnings.append(f"{ref}: its [[noise]] has no SSP equivalent and is dropped")
+    for when, ref, value in result.dropped_events:
+        result.warnings.append(f"{ref}: the scheduled change to {value!r} at t = {when} s "
+                               "([[events]]) has no SSP equivalent and is dropped")
+
+    # ---- the document
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), {
+        "version": "1.0", "name": system.name,
+        "generationTool": "exo-toolchain (orchestrator/interop/ssp.py)",
+        "generationDateAndTime": _dt.datetime.now(_dt.UTC).replace(microsecond=0)
+        .isoformat().replace("+00:00", "Z"),
+    })
+    sys_attrs = {"name": system.name}
+    if system.description:
+        sys_attrs["description"] = system.description
+    sys_el = ET.SubElement(root, _q("ssd", "System"), sys_attrs)
+    elements = ET.SubElement(sys_el, _q("ssd", "Elements"))
+    resources = _resource_names(system.fmus)
+    ssv_files: dict[str, bytes] = {}
+    used_units: set[str] = set()
+    for name, inst in system.fmus.items():
+        comp = ET.SubElement(elements, _q("ssd", "Component"), {
+            "name": name, "type": FMU_MIME, "source": resources[name],
+            "implementation": "ModelExchange" if inst.kind == "ME" else "CoSimulation"})
+        units = _var_units(inst)
+        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+        for vname, var in inst.variables.items():
+            if var.causality not in CONNECTOR_KINDS:
+                continue
+            c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname,
+                                                             "kind": var.causality})
+            attrs = {}
+            if var.type == "Real" and vname in units:
+                attrs["unit"] = units[vname]
+                used_units.add(units[vname])
+            ET.SubElement(c, _q("ssc", var.type), attrs)
+        if values[name]:
+            pset = _parameter_set(inst, values[name], units)
+            used_units |= {units[n] for n in values[name]
+                           if inst.variables[n].type == "Real" and n in units}
+            bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
+            if parameter_files:
+                res = f"resources/{name}.ssv"
+                ET.SubElement(bindings, _q("ssd", "ParameterBinding"), {"source": res})
+                ssv_files[res] = ET.tostring(pset, encoding="utf-8", xml_declaration=True)
+            else:
+                binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
+                ET.SubElement(binding, _q("ssd", "ParameterValues")).append(pset)
+        if inst.kind == "CS" and inst.period:
+            ann = _annotation(comp, OSP_ANNOTATION)
+            ET.SubElement(ann, _q("osp", "StepSizeHint"), {"value": repr(inst.period)})
+
+    if system.connections:
+        cons = ET.SubElement(sys_el, _q("ssd", "Connections"))
+        for src, dst in system.connections:
+            ET.SubElement(cons, _q("ssd", "Connection"), {
+                "startElement": src.fmu, "startConnector": src.var,
+                "endElement": dst.fmu, "endConnector": dst.var})
+    if result.unconnected or result.dropped_noise or result.dropped_events:
+        # an ssc:Annotation holds one element: everything under exo:Unexported
+        ann = ET.SubElement(_annotation(sys_el, EXO_UNEXPORTED_ANNOTATION),
+                            _q("exo", "Unexported"))
+        for u in result.unconnected:
+            attrs = {"name": str(u.ref), "drivenBy": u.driver}
+            if u.start is not None:
+                attrs["startValue"] = str(u.start)
+            ET.SubElement(ann, _q("exo", "UnconnectedInput"), attrs)
+        for ref in result.dropped_noise:
+            ET.SubElement(ann, _q("exo", "DroppedNoise"), {"name": str(ref)})
+        for when, ref, value in result.dropped_events:
+            ET.SubElement(ann, _q("exo", "DroppedParameterChange"),
+                          {"name": str(ref), "time": repr(when), "value": str(value)})
+
+    all_units = _units(system.fmus)
+    if used_units:
+        units_el = ET.SubElement(root, _q("ssd", "Units"))
+        for uname in sorted(used_units):
+            u = ET.SubElement(units_el, _q("ssc", "Unit"), {"name": uname})
+            bu = all_units.get(uname)
+            attrs: dict[str, str] = {}
+            if bu is not None:
+                for key in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+                    if getattr(bu, key):
+                        attrs[key] = str(int(getattr(bu, key)))
+                if bu.factor != 1.0:
+                    attrs["factor"] = repr(float(bu.factor))
+                if bu.offset != 0.0:
+                    attrs["offset"] = repr(float(bu.offset))
+            ET.SubElement(u, _q("ssc", "BaseUnit"), attrs)
+
+    exp = ET.SubElement(root, _q("ssd", "DefaultExperiment"),
+                        {"startTime": repr(system.start), "stopTime": repr(system.stop)})
+    ann = _annotation(exp, OSP_ANNOTATION)
+    alg = ET.SubElement(ann, _q("osp", "Algorithm"))
+    ET.SubElement(alg, _q("osp", "FixedStepAlgorithm"), {"baseStepSize": repr(base_step(system))})
+    ann = _annotation(exp, EXO_SYSTEM_ANNOTATION)
+    settings = {"outputInterval": system.output_interval, "relativeTolerance": system.rtol,
+                "absoluteTolerance": system.atol, "maximumStepSize": system.max_step}
+    ET.SubElement(ann, _q("exo", "Master"), {k: repr(float(v)) for k, v in settings.items()})
+
+    # ---- the archive
+    ET.indent(root)
+    ssd = ET.tostring(root, encoding="utf-8", xml_declaration=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr(SSD_NAME, ssd)
+        for res_name in sorted(set(resources.values())):
+            inst = next(i for n, i in system.fmus.items() if resources[n] == res_name)
+            zf.write(inst.path, res_name)
+        for res_name, data in ssv_files.items():
+            zf.writestr(res_name, data)
+    tmp.replace(path)
+    return result
+
