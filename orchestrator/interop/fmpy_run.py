@@ -64,7 +64,7 @@ def input_signal(inputs: Sequence[tuple[float, Mapping[str, float]]],
     return np.array(rows, dtype=dtype)
 
 
-def simulate(run: Run, fmu: Path | None = None) -> np.ndarray:
+def run_fmpy(run: Run, fmu: Path | None = None) -> np.ndarray:
     """Simulate and return FMPy's structured result array (``time`` plus the outputs)."""
     path = fmu or fmu_path(run.model, run.fmi_version)
     md = read_model_description(str(path))

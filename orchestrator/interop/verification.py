@@ -20,7 +20,7 @@ from fmpy import read_model_description
 
 from orchestrator.common import results
 from orchestrator.common.paths import fmu_path
-from orchestrator.interop.fmpy_run import Run, simulate
+from orchestrator.interop.fmpy_run import Run, run_fmpy
 from orchestrator.scenarios.metrics import oscillation_frequency
 
 PLANT = "ExoskeletonPlant"
@@ -87,7 +87,7 @@ def run_all(out_dir: Path, fmi_version: str = "2") -> dict[str, float]:
             run = Run(model=PLANT, stop_time=exp.stop_time, start_values=exp.start_values,
                       outputs=OUTPUTS, fmi_version=fmi_version, fmi_type=fmi_type,
                       inputs=exp.inputs)
-            res = simulate(run, fmu)
+            res = run_fmpy(run, fmu)
             tag = "me" if fmi_type == "ModelExchange" else "cs"
             config = {"experiment": exp.name, "fmu": fmu.name, "fmu_sha256": checksum,
                       "fmi_type": fmi_type, "start_values": exp.start_values,
