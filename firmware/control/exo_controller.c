@@ -294,36 +294,18 @@ static void exo_fill_safe(const exo_params *p, exo_outputs *out)
     out->i_cmd = 0.0f;
 }
 
-void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in, exo_outputs *out)
+/* ---- the stages of exo_controller_step, in the order it runs them -------------------------
+ * Each is static with one caller, so the compiler inlines it.  A stage writes the observable
+ * signals it produces into 'out' (exo_controller.h); later stages get what they need as
+ * arguments. */
+
+/* ---- 1. HAL inputs -> engineering units (section 6.3) ----
+ * Raw counts are range-checked and calibrated, engineering inputs taken as they are; both,
+ * and the external reference when it is used, must be finite.  Returns the input faults. */
+static uint32_t exo_convert_inputs(const exo_params *p, const exo_inputs *in, float *theta_p_raw,
+                                   float *theta_m, float *tau_meas)
 {
     uint32_t faults = 0u;
-    uint32_t status = 0u;
-    float theta_p_raw, theta_m, tau_meas;
-    float theta_p, omega_p, omega_m;
-    float x[4];
-    float tau_act, tau_adm, theta_ref;
-    float tau_pay_hat, k_sched;
-    float K[5] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
-    float F = 0.0f;
-    float u = 0.0f;
-    float M_a = p->M_a, B_a = p->B_a, G_a = p->G_a;
-    vsmctl_params vp;
-    const float beta = p->eta_g / (p->n_gear * p->n_gear);
-    const gainsched_set *const set = gainsets_find(p->gainset_id); /* schedule and its domain */
-    int32_t i;
-
-    if (!s->initialised) {
-        exo_controller_init(s, p);
-    }
-    out->faults = s->faults;
-    out->status = 0u;
-    if (s->faults & SAFETY_FAULT_PARAMS) {
-        exo_fill_safe(p, out);
-        out->status = SAFETY_STATUS_DISABLED;
-        return;
-    }
-
-    /* ---- 1. HAL inputs -> engineering units (section 6.3) ---- */
     if (p->input_units == EXO_INPUT_RAW) {
         const float raw[3] = {in->arm_encoder_raw, in->motor_encoder_raw, in->loadcell_raw};
         sensors_calibration c;
@@ -332,103 +314,163 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
                                      SAFETY_FAULT_RAW_RANGE);
         faults |= safety_check_abs(in->loadcell_raw, p->loadcell_raw_abs_max, SAFETY_FAULT_RAW_RANGE);
         c.gain = p->arm_gain; c.offset = p->arm_offset;
-        theta_p_raw = sensors_apply_calibration(&c, in->arm_encoder_raw);
+        *theta_p_raw = sensors_apply_calibration(&c, in->arm_encoder_raw);
         c.gain = p->motor_gain; c.offset = p->motor_offset;
-        theta_m = sensors_apply_calibration(&c, in->motor_encoder_raw);
+        *theta_m = sensors_apply_calibration(&c, in->motor_encoder_raw);
         c.gain = p->loadcell_gain; c.offset = p->loadcell_offset;
-        tau_meas = sensors_apply_calibration(&c, in->loadcell_raw);
+        *tau_meas = sensors_apply_calibration(&c, in->loadcell_raw);
     } else {
         const float eng[3] = {in->theta_p, in->theta_m, in->tau_act};
         faults |= safety_check_finite(eng, 3, SAFETY_FAULT_INPUT_NONFINITE);
-        theta_p_raw = in->theta_p;
-        theta_m = in->theta_m;
-        tau_meas = in->tau_act;
+        *theta_p_raw = in->theta_p;
+        *theta_m = in->theta_m;
+        *tau_meas = in->tau_act;
     }
     if (p->high_level == EXO_HIGH_EXTERNAL) {
         faults |= safety_check_finite(&in->theta_ref_ext, 1, SAFETY_FAULT_INPUT_NONFINITE);
     }
-    if (faults & SAFETY_FAULT_INPUT_NONFINITE) {
-        /* never feed NaN into the filter states */
-        s->faults |= faults;
-        out->faults = s->faults;
-        exo_fill_safe(p, out);
-        out->status = SAFETY_STATUS_DISABLED;
-        return;
-    }
+    return faults;
+}
 
-    /* ---- 2. filters and velocity estimates (Appendix C) ---- */
-    theta_p = sensors_update_ewma(&s->arm_ewma, theta_p_raw);
-    omega_p = sensors_update_avgdiff(&s->arm_diff, theta_p, p->ts, (float *)0);
-    omega_m = sensors_update_avgdiff(&s->motor_diff, theta_m, p->ts, (float *)0);
-    x[0] = omega_p; x[1] = theta_p; x[2] = omega_m; x[3] = theta_m;
+/* ---- 2. filters and velocity estimates (Appendix C) ----
+ * EWMA of the arm angle, averaged differences of the filtered arm and the motor angle. */
+static void exo_filter_sensors(exo_state *s, const exo_params *p, float theta_p_raw, float theta_m,
+                               float *theta_p, float *omega_p, float *omega_m)
+{
+    *theta_p = sensors_update_ewma(&s->arm_ewma, theta_p_raw);
+    *omega_p = sensors_update_avgdiff(&s->arm_diff, *theta_p, p->ts, (float *)0);
+    *omega_m = sensors_update_avgdiff(&s->motor_diff, theta_m, p->ts, (float *)0);
+}
 
-    /* ---- 3. VSM model (Eqs. 4.15, 3.10, 3.11) ---- */
+/* ---- 3. VSM model (Eqs. 4.15, 3.10, 3.11) ----
+ * Deflection, spring torque and stiffness into out->theta_d, tau_vsm, k_vsm. */
+static void exo_vsm_model(const exo_params *p, float theta_m, float theta_p, exo_outputs *out)
+{
+    vsmctl_params vp;
     vp.c3 = p->vsm_c3; vp.c2 = p->vsm_c2; vp.c1 = p->vsm_c1; vp.c0 = p->vsm_c0;
     out->theta_d = vsmctl_compute_deflection(theta_m, theta_p, p->n_gear);
     out->tau_vsm = vsmctl_eval_torque(&vp, out->theta_d);
     out->k_vsm = vsmctl_eval_stiffness(&vp, out->theta_d);
+}
 
-    /* ---- 4. plausibility ---- */
+/* ---- 4. plausibility ----
+ * Arm angle, deflection, measured interaction torque and speeds against the safety limits;
+ * returns the faults found. */
+static uint32_t exo_check_plausibility(const exo_params *p, float theta_p_raw, float theta_d,
+                                       float tau_meas, float omega_p, float omega_m)
+{
+    uint32_t faults = 0u;
     faults |= safety_check_range(theta_p_raw, p->theta_p_min, p->theta_p_max, SAFETY_FAULT_ARM_RANGE);
-    faults |= safety_check_abs(out->theta_d, p->theta_d_max, SAFETY_FAULT_DEFLECTION);
+    faults |= safety_check_abs(theta_d, p->theta_d_max, SAFETY_FAULT_DEFLECTION);
     faults |= safety_check_abs(tau_meas, p->tau_act_max, SAFETY_FAULT_INTERACTION);
     faults |= safety_check_abs(omega_p, p->omega_p_max, SAFETY_FAULT_SPEED);
     faults |= safety_check_abs(omega_m, p->omega_m_max, SAFETY_FAULT_SPEED);
+    return faults;
+}
 
-    /* ---- 5. interaction torque (sensor or sensorless, sections 5.2, 7.4) ---- */
-    tau_act = (p->tau_act_source == EXO_TAU_SENSORLESS)
-                  ? admittance_estimate_interaction(out->tau_vsm, theta_p, p->tau_arm)
-                  : tau_meas;
+/* ---- 5. interaction torque (sensor or sensorless, sections 5.2, 7.4) ---- */
+static float exo_interaction_torque(const exo_params *p, float tau_meas, float theta_p, float tau_vsm)
+{
+    return (p->tau_act_source == EXO_TAU_SENSORLESS)
+               ? admittance_estimate_interaction(tau_vsm, theta_p, p->tau_arm)
+               : tau_meas;
+}
 
-    /* ---- 6. estimation (section 4.3, Appendix C, EKF) ---- */
-    k_sched = out->k_vsm;
-    if (p->estimator == EXO_EST_EKF) {
-        ekf_params ep;
-        ep.J_p = p->J_p; ep.B_link = p->B_link; ep.J_tot = p->J_tot; ep.B_motor = p->B_motor;
-        ep.n_gear = p->n_gear; ep.beta = beta; ep.k_t = p->k_t;
-        for (i = 0; i < 6; ++i) {
-            ep.q[i] = p->ekf_q[i];
-        }
-        ep.r[0] = p->ekf_r[0]; ep.r[1] = p->ekf_r[1];
-        ep.tau_pay_max = p->ekf_tau_pay_max; ep.k_min = p->ekf_k_min; ep.k_max = p->ekf_k_max;
-        if (!s->started) {
-            s->ekf.x[1] = theta_p_raw;
-            s->ekf.x[3] = theta_m;
-        } else {
-            ekf_predict(&s->ekf, &ep, s->i_prev, tau_act, p->ts);
-        }
-        (void)ekf_update(&s->ekf, &ep, theta_p_raw, theta_m);
-        if (!ekf_check_health(&s->ekf)) {
-            faults |= SAFETY_FAULT_ESTIMATOR;
-        }
-        x[0] = s->ekf.x[0]; x[1] = s->ekf.x[1]; x[2] = s->ekf.x[2]; x[3] = s->ekf.x[3];
-        tau_pay_hat = s->ekf.x[4];
-        k_sched = s->ekf.x[5];
-    } else if (p->estimator == EXO_EST_STATIC) {
-        int32_t guarded = 0;
-        s->tau_pay_static = payload_estimate_static(out->tau_vsm, theta_p, p->payload_sin_min,
-                                                    s->tau_pay_static, &guarded);
-        if (guarded) {
-            status |= SAFETY_STATUS_PAYLOAD_GUARD;
-        }
-        tau_pay_hat = s->tau_pay_static;
+/* ---- 6. estimation (section 4.3, Appendix C, EKF) ---- */
+
+/* EKF: state, payload torque and stiffness from the unfiltered angles (the first sample
+ * only sets the angles).  Its state replaces x, its payload torque and stiffness go into
+ * out->tau_pay_hat and out->k_sched; returns SAFETY_FAULT_ESTIMATOR when it is unhealthy. */
+static uint32_t exo_estimate_ekf(exo_state *s, const exo_params *p, float beta, float theta_p_raw,
+                                 float theta_m, float tau_act, float x[4], exo_outputs *out)
+{
+    ekf_params ep;
+    uint32_t faults = 0u;
+    int32_t i;
+    ep.J_p = p->J_p; ep.B_link = p->B_link; ep.J_tot = p->J_tot; ep.B_motor = p->B_motor;
+    ep.n_gear = p->n_gear; ep.beta = beta; ep.k_t = p->k_t;
+    for (i = 0; i < 6; ++i) {
+        ep.q[i] = p->ekf_q[i];
+    }
+    ep.r[0] = p->ekf_r[0]; ep.r[1] = p->ekf_r[1];
+    ep.tau_pay_max = p->ekf_tau_pay_max; ep.k_min = p->ekf_k_min; ep.k_max = p->ekf_k_max;
+    if (!s->started) {
+        s->ekf.x[1] = theta_p_raw;
+        s->ekf.x[3] = theta_m;
     } else {
-        /* Appendix C's update, frozen where |sin theta_p| < payload_sin_min (not observable there,
-           else it winds up without bound) and clamped to [0, x_max of the gain set's domain] */
-        const float tau_max = (set != (const gainsched_set *)0) ? set->x_max : (float)INFINITY;
-        int32_t frozen = 0;
-        tau_pay_hat = payload_update_incremental_bounded(&s->pay_inc, out->tau_vsm, theta_p,
-                                                         p->payload_gain, p->payload_sin_min,
-                                                         tau_max, &frozen);
-        if (frozen) {
-            status |= SAFETY_STATUS_PAYLOAD_GUARD;
-        }
+        ekf_predict(&s->ekf, &ep, s->i_prev, tau_act, p->ts);
+    }
+    (void)ekf_update(&s->ekf, &ep, theta_p_raw, theta_m);
+    if (!ekf_check_health(&s->ekf)) {
+        faults |= SAFETY_FAULT_ESTIMATOR;
+    }
+    x[0] = s->ekf.x[0]; x[1] = s->ekf.x[1]; x[2] = s->ekf.x[2]; x[3] = s->ekf.x[3];
+    out->tau_pay_hat = s->ekf.x[4];
+    out->k_sched = s->ekf.x[5];
+    return faults;
+}
+
+/* Static payload estimate (Eq. 4.20), held where |sin theta_p| < payload_sin_min. */
+static float exo_estimate_payload_static(exo_state *s, const exo_params *p, float theta_p,
+                                         float tau_vsm, uint32_t *status)
+{
+    int32_t guarded = 0;
+    s->tau_pay_static = payload_estimate_static(tau_vsm, theta_p, p->payload_sin_min,
+                                                s->tau_pay_static, &guarded);
+    if (guarded) {
+        *status |= SAFETY_STATUS_PAYLOAD_GUARD;
+    }
+    return s->tau_pay_static;
+}
+
+/* Appendix C's update, frozen where |sin theta_p| < payload_sin_min (not observable there,
+   else it winds up without bound) and clamped to [0, x_max of the gain set's domain] */
+static float exo_estimate_payload_incremental(exo_state *s, const exo_params *p,
+                                              const gainsched_set *set, float theta_p,
+                                              float tau_vsm, uint32_t *status)
+{
+    const float tau_max = (set != (const gainsched_set *)0) ? set->x_max : (float)INFINITY;
+    int32_t frozen = 0;
+    const float tau_pay_hat = payload_update_incremental_bounded(&s->pay_inc, tau_vsm, theta_p,
+                                                                 p->payload_gain, p->payload_sin_min,
+                                                                 tau_max, &frozen);
+    if (frozen) {
+        *status |= SAFETY_STATUS_PAYLOAD_GUARD;
+    }
+    return tau_pay_hat;
+}
+
+/* The scheduling variables out->tau_pay_hat and out->k_sched (the model stiffness unless the
+ * EKF estimates it) and out->ekf_x from the estimator chosen; returns its faults. */
+static uint32_t exo_estimate(exo_state *s, const exo_params *p, const gainsched_set *set, float beta,
+                             float theta_p_raw, float theta_m, float theta_p, float tau_act,
+                             float x[4], uint32_t *status, exo_outputs *out)
+{
+    uint32_t faults = 0u;
+    int32_t i;
+    out->k_sched = out->k_vsm;
+    if (p->estimator == EXO_EST_EKF) {
+        faults = exo_estimate_ekf(s, p, beta, theta_p_raw, theta_m, tau_act, x, out);
+    } else if (p->estimator == EXO_EST_STATIC) {
+        out->tau_pay_hat = exo_estimate_payload_static(s, p, theta_p, out->tau_vsm, status);
+    } else {
+        out->tau_pay_hat = exo_estimate_payload_incremental(s, p, set, theta_p, out->tau_vsm, status);
     }
     for (i = 0; i < 6; ++i) {
         out->ekf_x[i] = (p->estimator == EXO_EST_EKF) ? s->ekf.x[i] : 0.0f;
     }
+    return faults;
+}
 
-    /* ---- 7. high level: reference (chapter 5) ---- */
+/* ---- 7. high level: reference (chapter 5) ----
+ * The position reference of the high level chosen: external, or the admittance model with
+ * constant, adapted or modified parameters.  Returns theta_ref; the admittance input and
+ * parameters used go into out->tau_adm, M_a, B_a, G_a. */
+static float exo_reference(exo_state *s, const exo_params *p, float theta_ref_ext, float theta_p,
+                           float tau_act, float tau_pay_hat, exo_outputs *out)
+{
+    float M_a = p->M_a, B_a = p->B_a, G_a = p->G_a;
+    float tau_adm, theta_ref;
     if (!s->started) {
         /* the reference starts at the measured arm angle, with zero speed */
         admittance_init(&s->adm, p->admittance_method, theta_p, 0.0f);
@@ -436,7 +478,7 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
     tau_adm = tau_act;
     switch (p->high_level) {
     case EXO_HIGH_EXTERNAL:
-        theta_ref = in->theta_ref_ext;
+        theta_ref = theta_ref_ext;
         s->adm.theta = theta_ref;
         s->adm.omega = 0.0f;
         break;
@@ -454,108 +496,216 @@ void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in
         theta_ref = admittance_step(&s->adm, M_a, B_a, G_a, tau_adm, p->ts);
         break;
     }
+    out->tau_adm = tau_adm;
+    out->M_a = M_a; out->B_a = B_a; out->G_a = G_a;
+    return theta_ref;
+}
 
-    /* ---- 8. low level (chapter 4) ---- */
+/* ---- 8. low level (chapter 4) ---- */
+
+/* LQRI (Eq. 4.13): the fixed gains K (K5 the integral gain) and their feed-forward F;
+ * returns the current command. */
+static float exo_control_lqri(exo_state *s, const exo_params *p, float beta, const float x[4],
+                              float theta_ref, float K[5], float *F)
+{
+    int32_t i;
+    for (i = 0; i < 5; ++i) {
+        K[i] = p->lqri_K[i];
+    }
+    *F = lqri_compute_feedforward(K, p->lqri_G_p, p->lqri_k_L, p->n_gear, beta, p->k_t);
+    return lqri_step(&s->lqri, K, *F, x, theta_ref, p->ts);
+}
+
+/* Feed-forward F of the gain schedule at the clamped scheduling point (xs, ys). */
+static float exo_schedule_feedforward(const exo_params *p, const gainsched_set *set, float beta,
+                                      const float K[GAINSCHED_N_GAINS], float xs, float ys,
+                                      float theta_d, float tau_vsm)
+{
+    const float k_out = (set->output_kind == GAINSCHED_OUTPUT_MOTOR_TORQUE) ? 1.0f : p->k_t;
+    /* deflection term of F: tangent K_tot (Appendix C) or the secant tau_vsm/theta_d
+       of the same model (-> c1 at theta_d = 0), clamped like the schedule */
+    float k_ff = ys;
+    if (p->ff_stiffness == EXO_FF_SECANT) {
+        const float sec = (fabsf(theta_d) > 1.0e-6f) ? tau_vsm / theta_d : p->vsm_c1;
+        k_ff = ctl_clamp_float(sec, set->y_min, set->y_max);
+    }
+    return (set->feedforward == GAINSCHED_FF_APPENDIX_C)
+               ? gainsched_compute_feedforward(K, xs, k_ff, p->n_gear, beta, k_out)
+               : 0.0f;
+}
+
+/* Gain schedule lookup: the gain polynomials due at this sample (all of them until the
+ * schedule has been evaluated once, then gain i where i mod gain_update_every is the phase)
+ * into s->K_held, and F into s->F_held with K4; the others are held. */
+static void exo_schedule_gains(exo_state *s, const exo_params *p, const gainsched_set *set,
+                               float beta, float tau_pay_hat, float k_sched, float theta_d,
+                               float tau_vsm, uint32_t *status)
+{
+    /* the gains and the feed-forward use the same (clamped) scheduling point */
+    const float xs = ctl_clamp_float(tau_pay_hat, set->x_min, set->x_max);
+    const float ys = ctl_clamp_float(k_sched, set->y_min, set->y_max);
+    const int32_t every = p->gain_update_every;
+    const int32_t all = !s->gains_valid;
+    int32_t i;
+    if (s->gain_phase >= every) {
+        s->gain_phase = 0; /* gain_update_every was lowered between samples */
+    }
+    if (xs != tau_pay_hat || ys != k_sched) {
+        *status |= SAFETY_STATUS_SCHEDULE_CLAMPED;
+    }
+    for (i = 0; i < GAINSCHED_N_GAINS; ++i) {
+        if (all || i % every == s->gain_phase) {
+            s->K_held[i] = gainsched_eval_poly(&set->gain[i], xs, ys);
+        }
+    }
+    if (all || (GAINSCHED_N_GAINS - 1) % every == s->gain_phase) {
+        s->F_held = exo_schedule_feedforward(p, set, beta, s->K_held, xs, ys, theta_d, tau_vsm);
+    }
+    s->gains_valid = 1;
+    s->gain_phase = (s->gain_phase + 1 < every) ? s->gain_phase + 1 : 0;
+}
+
+/* GS-LQR: the held scheduled gains K1..K4 and F (K5 stays 0), the control law, and the motor
+ * torque of a torque-output gain set turned into current; returns the current command. */
+static float exo_control_gslqr(exo_state *s, const exo_params *p, const gainsched_set *set,
+                               float beta, const float x[4], float theta_ref, const exo_outputs *out,
+                               float K[5], float *F, uint32_t *status)
+{
+    float u;
+    int32_t i;
+    exo_schedule_gains(s, p, set, beta, out->tau_pay_hat, out->k_sched, out->theta_d, out->tau_vsm,
+                       status);
+    for (i = 0; i < GAINSCHED_N_GAINS; ++i) {
+        K[i] = s->K_held[i];
+    }
+    *F = s->F_held;
+    u = gainsched_compute_control(K, x, *F, theta_ref);
+    if (set->output_kind == GAINSCHED_OUTPUT_MOTOR_TORQUE) {
+        u = u / p->k_t;
+    }
+    return u;
+}
+
+/* The low level chosen (GS-LQR without a gain set: SAFETY_FAULT_PARAMS, u = 0); returns the
+ * current command u, the gains and feed-forward used go into out->K and out->F. */
+static float exo_low_level(exo_state *s, const exo_params *p, const gainsched_set *set, float beta,
+                           const float x[4], float theta_ref, uint32_t *faults, uint32_t *status,
+                           exo_outputs *out)
+{
+    float K[5] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    float F = 0.0f;
+    float u = 0.0f;
+    int32_t i;
     if (p->low_level == EXO_LOW_LQRI) {
-        for (i = 0; i < 5; ++i) {
-            K[i] = p->lqri_K[i];
-        }
-        F = lqri_compute_feedforward(K, p->lqri_G_p, p->lqri_k_L, p->n_gear, beta, p->k_t);
-        u = lqri_step(&s->lqri, K, F, x, theta_ref, p->ts);
+        u = exo_control_lqri(s, p, beta, x, theta_ref, K, &F);
+    } else if (set == (const gainsched_set *)0) {
+        *faults |= SAFETY_FAULT_PARAMS;
     } else {
-        if (set == (const gainsched_set *)0) {
-            faults |= SAFETY_FAULT_PARAMS;
-        } else {
-            const float k_out = (set->output_kind == GAINSCHED_OUTPUT_MOTOR_TORQUE) ? 1.0f : p->k_t;
-            /* the gains and the feed-forward use the same (clamped) scheduling point */
-            const float xs = ctl_clamp_float(tau_pay_hat, set->x_min, set->x_max);
-            const float ys = ctl_clamp_float(k_sched, set->y_min, set->y_max);
-            const int32_t every = p->gain_update_every;
-            const int32_t all = !s->gains_valid;
-            if (s->gain_phase >= every) {
-                s->gain_phase = 0; /* gain_update_every was lowered between samples */
-            }
-            if (xs != tau_pay_hat || ys != k_sched) {
-                status |= SAFETY_STATUS_SCHEDULE_CLAMPED;
-            }
-            for (i = 0; i < GAINSCHED_N_GAINS; ++i) {
-                if (all || i % every == s->gain_phase) {
-                    s->K_held[i] = gainsched_eval_poly(&set->gain[i], xs, ys);
-                }
-            }
-            if (all || (GAINSCHED_N_GAINS - 1) % every == s->gain_phase) {
-                /* deflection term of F: tangent K_tot (Appendix C) or the secant tau_vsm/theta_d
-                   of the same model (-> c1 at theta_d = 0), clamped like the schedule */
-                float k_ff = ys;
-                if (p->ff_stiffness == EXO_FF_SECANT) {
-                    const float sec = (fabsf(out->theta_d) > 1.0e-6f) ? out->tau_vsm / out->theta_d
-                                                                      : p->vsm_c1;
-                    k_ff = ctl_clamp_float(sec, set->y_min, set->y_max);
-                }
-                s->F_held = (set->feedforward == GAINSCHED_FF_APPENDIX_C)
-                                ? gainsched_compute_feedforward(s->K_held, xs, k_ff, p->n_gear, beta,
-                                                                k_out)
-                                : 0.0f;
-            }
-            s->gains_valid = 1;
-            s->gain_phase = (s->gain_phase + 1 < every) ? s->gain_phase + 1 : 0;
-            for (i = 0; i < GAINSCHED_N_GAINS; ++i) {
-                K[i] = s->K_held[i];
-            }
-            F = s->F_held;
-            u = gainsched_compute_control(K, x, F, theta_ref);
-            if (set->output_kind == GAINSCHED_OUTPUT_MOTOR_TORQUE) {
-                u = u / p->k_t;
-            }
-        }
+        u = exo_control_gslqr(s, p, set, beta, x, theta_ref, out, K, &F, status);
     }
-
-    /* ---- 9. guards and output stage (Eq. 6.2) ---- */
-    {
-        const float internal[8] = {u, theta_ref, s->adm.omega, tau_pay_hat, k_sched, F, x[0], x[2]};
-        faults |= safety_check_finite(internal, 8, SAFETY_FAULT_COMPUTE_NONFINITE);
+    for (i = 0; i < 5; ++i) {
+        out->K[i] = K[i];
     }
-    s->faults |= faults;
-    s->started = 1;
+    out->F = F;
+    return u;
+}
 
+/* ---- 9. guards and output stage (Eq. 6.2) ---- */
+
+/* Every internal signal the command depends on must be finite; returns the fault if not. */
+static uint32_t exo_check_internal(const exo_state *s, const float x[4], float theta_ref, float u,
+                                   const exo_outputs *out)
+{
+    const float internal[8] = {u, theta_ref, s->adm.omega, out->tau_pay_hat, out->k_sched, out->F,
+                               x[0], x[2]};
+    return safety_check_finite(internal, 8, SAFETY_FAULT_COMPUTE_NONFINITE);
+}
+
+/* The command, the reference, the state used by the feedback, the interaction torque and the
+ * latched faults into out. */
+static void exo_report(const exo_state *s, const float x[4], float tau_act, float theta_ref, float u,
+                       exo_outputs *out)
+{
     out->u = u;
     out->theta_ref = theta_ref;
     out->omega_ref = s->adm.omega;
     out->theta_p = x[1]; out->omega_p = x[0]; out->theta_m = x[3]; out->omega_m = x[2];
     out->tau_act = tau_act;
-    out->tau_adm = tau_adm;
-    out->tau_pay_hat = tau_pay_hat;
-    out->k_sched = k_sched;
-    for (i = 0; i < 5; ++i) {
-        out->K[i] = K[i];
-    }
-    out->F = F;
-    out->M_a = M_a; out->B_a = B_a; out->G_a = G_a;
     out->faults = s->faults;
+}
 
+/* Current command -> duty, direction, enable (the safe output while a fault is latched);
+ * out->status gets this sample's status bits. */
+static void exo_drive_output(exo_state *s, const exo_params *p, float u, uint32_t status,
+                             exo_outputs *out)
+{
+    output_params op;
+    output_command oc;
     if (s->faults) {
         exo_fill_safe(p, out);
         s->i_prev = 0.0f;
         out->status = status | SAFETY_STATUS_DISABLED;
         return;
     }
-    {
-        output_params op;
-        output_command oc;
-        op.I_max = p->I_max;
-        op.duty_offset = p->duty_offset;
-        op.full_scale = p->pwm_full_scale;
-        op.duty_clamp = p->duty_clamp;
-        output_map_current(&op, u, 1, &oc);
-        out->duty = oc.duty;
-        out->duty_counts = oc.duty_counts;
-        out->dir = oc.dir;
-        out->enable = oc.enable;
-        out->i_cmd = oc.i_cmd;
-        if (oc.saturated) {
-            status |= SAFETY_STATUS_SATURATED;
-        }
-        s->i_prev = oc.i_cmd;
+    op.I_max = p->I_max;
+    op.duty_offset = p->duty_offset;
+    op.full_scale = p->pwm_full_scale;
+    op.duty_clamp = p->duty_clamp;
+    output_map_current(&op, u, 1, &oc);
+    out->duty = oc.duty;
+    out->duty_counts = oc.duty_counts;
+    out->dir = oc.dir;
+    out->enable = oc.enable;
+    out->i_cmd = oc.i_cmd;
+    if (oc.saturated) {
+        status |= SAFETY_STATUS_SATURATED;
     }
+    s->i_prev = oc.i_cmd;
     out->status = status;
+}
+
+void exo_controller_step(exo_state *s, const exo_params *p, const exo_inputs *in, exo_outputs *out)
+{
+    const float beta = p->eta_g / (p->n_gear * p->n_gear);
+    const gainsched_set *const set = gainsets_find(p->gainset_id); /* schedule and its domain */
+    uint32_t faults;
+    uint32_t status = 0u;
+    float theta_p_raw, theta_m, tau_meas; /* engineering units, unfiltered */
+    float theta_p, omega_p, omega_m;      /* filtered arm angle, speeds */
+    float x[4];                           /* feedback state: omega_p, theta_p, omega_m, theta_m */
+    float tau_act, theta_ref, u;
+
+    if (!s->initialised) {
+        exo_controller_init(s, p);
+    }
+    out->faults = s->faults;
+    out->status = 0u;
+    if (s->faults & SAFETY_FAULT_PARAMS) {
+        exo_fill_safe(p, out);
+        out->status = SAFETY_STATUS_DISABLED;
+        return;
+    }
+
+    faults = exo_convert_inputs(p, in, &theta_p_raw, &theta_m, &tau_meas);
+    if (faults & SAFETY_FAULT_INPUT_NONFINITE) {
+        /* never feed NaN into the filter states */
+        s->faults |= faults;
+        out->faults = s->faults;
+        exo_fill_safe(p, out);
+        out->status = SAFETY_STATUS_DISABLED;
+        return;
+    }
+    exo_filter_sensors(s, p, theta_p_raw, theta_m, &theta_p, &omega_p, &omega_m);
+    x[0] = omega_p; x[1] = theta_p; x[2] = omega_m; x[3] = theta_m;
+    exo_vsm_model(p, theta_m, theta_p, out);
+    faults |= exo_check_plausibility(p, theta_p_raw, out->theta_d, tau_meas, omega_p, omega_m);
+    tau_act = exo_interaction_torque(p, tau_meas, theta_p, out->tau_vsm);
+    faults |= exo_estimate(s, p, set, beta, theta_p_raw, theta_m, theta_p, tau_act, x, &status, out);
+    theta_ref = exo_reference(s, p, in->theta_ref_ext, theta_p, tau_act, out->tau_pay_hat, out);
+    u = exo_low_level(s, p, set, beta, x, theta_ref, &faults, &status, out);
+    faults |= exo_check_internal(s, x, theta_ref, u, out);
+    s->faults |= faults;
+    s->started = 1;
+    exo_report(s, x, tau_act, theta_ref, u, out);
+    exo_drive_output(s, p, u, status, out);
 }
