@@ -68,16 +68,15 @@ static void send_boot_frame(int watchdog_reset)
     (void)board_usart_send(frame, (uint32_t)n);
 }
 
-void control_timer_irq(void);
-void control_timer_irq(void)
-{
-    static uint32_t last_hx_seq, hx_age_ms, overran, hx_valid;
-    static uint32_t sent;
-    static uint16_t telemetry_seq;
-    uint32_t t0 = board_cycles();
-    board_control_timer_ack();
-    board_adc_start();
+/* ---- the control interrupt, stage by stage ---------------------------------------------
+ * Each stage has one caller, control_timer_irq, which runs them in the order below (GCC
+ * inlines them).  Accesses to the shared (volatile) variables and to the peripherals stay in
+ * this order: the mailboxes with the main loop (parameters, HX711, acknowledgement) rely on it. */
 
+/* Parameter mailbox: a new mode (flag 1) re-initialises the controller, new parameters
+ * (flag 2) are taken when the controller accepts them; the flag goes back to 0. */
+static void apply_pending_params(void)
+{
     if (pending_flag == 1u) {
         params = pending;
         (void)due_control_init(&params, 1.0f / (float)DUE_CONTROL_HZ);
@@ -88,91 +87,154 @@ void control_timer_irq(void)
         }
         pending_flag = 0u;
     }
+}
 
-    struct due_hal_in in;
-    struct due_hal_out out;
-    memset(&in, 0, sizeof in);
-    in.motor_counts = board_qdec_count();
+/* HX711 mailbox: the newest sample (seq read before the sample), whether it is one not seen
+ * before, and its age and validity for the safety layer. */
+static void take_loadcell_sample(struct due_hal_in *in, struct due_safety_inputs *si)
+{
+    static uint32_t last_hx_seq, hx_age_ms, hx_valid;
     uint32_t seq = hx_seq;
-    in.loadcell_raw = hx_sample;
-    in.loadcell_new = (uint8_t)(seq != last_hx_seq);
-    if (in.loadcell_new) {
+    in->loadcell_raw = hx_sample;
+    in->loadcell_new = (uint8_t)(seq != last_hx_seq);
+    if (in->loadcell_new) {
         last_hx_seq = seq;
         hx_age_ms = 0u;
         hx_valid = 1u;
     } else if (hx_age_ms < 0xFFFFu) {
         hx_age_ms += 1000u / DUE_CONTROL_HZ;
     }
+    si->loadcell_raw = in->loadcell_raw;
+    si->loadcell_age_ms = (uint16_t)(hx_age_ms > 0xFFFFu ? 0xFFFFu : hx_age_ms);
+    si->loadcell_valid = (uint8_t)hx_valid;
+}
+
+/* Sensors: quadrature count, load cell, then the A0 conversion started on entry; the HAL
+ * inputs of the control step and the sensor part of the safety inputs. */
+static void read_sensors(struct due_hal_in *in, struct due_safety_inputs *si)
+{
+    memset(in, 0, sizeof *in);
+    in->motor_counts = board_qdec_count();
+    take_loadcell_sample(in, si);
     uint16_t adc = 0u;
     int adc_ok = board_adc_read(&adc);
-    in.arm_adc = adc;
+    in->arm_adc = adc;
+    si->arm_adc = in->arm_adc;
+    si->adc_timeout = (uint8_t)!adc_ok;
+}
 
-    due_control_step(&in, &out);
+/* Safety layer (due_safety.c): the rest of its inputs (decoder, overrun of the previous
+ * interrupt, the control step's outputs); returns the active faults. */
+static uint16_t check_safety(struct due_safety_inputs *si, const struct due_hal_out *out,
+                             uint32_t overran)
+{
+    si->qdec_error = (uint8_t)board_qdec_error();
+    si->overrun = (uint8_t)overran;
+    si->controller_fault = (uint8_t)(out->faults != 0u);
+    si->theta_p = out->theta_p;
+    si->theta_m_n = out->theta_m_n;
+    si->i_cmd = out->i_cmd;
+    si->outputs_sum = out->theta_ref + out->dtheta_p + out->dtheta_m + out->tau_act + out->tau_vsm +
+                      out->k_vsm + out->tau_pay;
+    return due_safety_check(&safety, &limits, si);
+}
 
-    struct due_safety_inputs si;
-    si.arm_adc = in.arm_adc;
-    si.loadcell_raw = in.loadcell_raw;
-    si.loadcell_age_ms = (uint16_t)(hx_age_ms > 0xFFFFu ? 0xFFFFu : hx_age_ms);
-    si.loadcell_valid = (uint8_t)hx_valid;
-    si.adc_timeout = (uint8_t)!adc_ok;
-    si.qdec_error = (uint8_t)board_qdec_error();
-    si.overrun = (uint8_t)overran;
-    si.controller_fault = (uint8_t)(out.faults != 0u);
-    si.theta_p = out.theta_p;
-    si.theta_m_n = out.theta_m_n;
-    si.i_cmd = out.i_cmd;
-    si.outputs_sum = out.theta_ref + out.dtheta_p + out.dtheta_m + out.tau_act + out.tau_vsm +
-                     out.k_vsm + out.tau_pay;
-    uint16_t active = due_safety_check(&safety, &limits, &si);
+/* ESCON: duty and direction of the control step, enabled only when both the safety layer
+ * and the step allow it; returns that enable. */
+static int drive_motor(const struct due_hal_out *out)
+{
+    int enable = due_safety_motor_enabled(&safety) && out->enable;
+    board_escon_write(out->duty, out->dir, enable);
+    return enable;
+}
 
-    int enable = due_safety_motor_enabled(&safety) && out.enable;
-    board_escon_write(out.duty, out.dir, enable);
-
-    uint32_t k = tick;
-    tick = k + 1u;
+/* 1 on every 'decimation'-th interrupt: a telemetry frame is due. */
+static int telemetry_due(void)
+{
+    static uint32_t sent;
     if (++sent >= decimation) {
         sent = 0u;
-        struct protocol_telemetry t;
-        t.version = (uint8_t)PROTOCOL_VERSION;
-        t.mode = (uint8_t)params.mode;
-        t.seq = telemetry_seq++;
-        t.tick = k;
-        t.state = (uint8_t)safety.state;
-        t.flags = (uint8_t)((enable ? 1u : 0u) | (out.dir ? 2u : 0u) |
-                            (in.loadcell_new ? 4u : 0u));
-        t.faults = active;
-        t.latched = safety.latched;
-        t.decimation = (uint16_t)decimation;
-        t.motor_counts = in.motor_counts;
-        t.loadcell_raw = in.loadcell_raw;
-        t.arm_adc = in.arm_adc;
-        t.loadcell_age = si.loadcell_age_ms;
-        t.duty = enable ? out.duty : 409u;
-        uint32_t c = board_cycles() - t0;
-        t.cycles = (uint16_t)(c > 0xFFFFu ? 0xFFFFu : c);
-        t.theta_p = out.theta_p;
-        t.theta_m_n = out.theta_m_n;
-        t.theta_ref = out.theta_ref;
-        t.dtheta_p = out.dtheta_p;
-        t.dtheta_m = out.dtheta_m;
-        t.tau_act = out.tau_act;
-        t.tau_vsm = out.tau_vsm;
-        t.k_vsm = out.k_vsm;
-        t.tau_pay = out.tau_pay;
-        t.i_cmd = enable ? out.i_cmd : 0.0f;
-        uint8_t payload[1u + DUE_PROTOCOL_TELEMETRY_BYTES];
-        uint8_t frame[sizeof ack_frame + DUE_PROTOCOL_MAX_FRAME];
-        size_t pre = 0u;
-        if (!board_usart_tx_busy()) {
-            if (ack_len != 0u) {
-                pre = ack_len;
-                memcpy(frame, ack_frame, pre);
-                ack_len = 0u;
-            }
-            size_t np = protocol_telemetry_pack(&t, payload, sizeof payload);
-            size_t nf = protocol_frame_encode(payload, np, frame + pre, sizeof frame - pre);
-            (void)board_usart_send(frame, (uint32_t)(pre + nf));
+        return 1;
+    }
+    return 0;
+}
+
+/* The telemetry frame of interrupt k (t0: its first cycle count; 'cycles' is taken here). */
+static void pack_telemetry(struct protocol_telemetry *t, uint32_t k, uint32_t t0,
+                           const struct due_hal_in *in, const struct due_hal_out *out,
+                           const struct due_safety_inputs *si, uint16_t active, int enable)
+{
+    static uint16_t telemetry_seq;
+    t->version = (uint8_t)PROTOCOL_VERSION;
+    t->mode = (uint8_t)params.mode;
+    t->seq = telemetry_seq++;
+    t->tick = k;
+    t->state = (uint8_t)safety.state;
+    t->flags = (uint8_t)((enable ? 1u : 0u) | (out->dir ? 2u : 0u) |
+                         (in->loadcell_new ? 4u : 0u));
+    t->faults = active;
+    t->latched = safety.latched;
+    t->decimation = (uint16_t)decimation;
+    t->motor_counts = in->motor_counts;
+    t->loadcell_raw = in->loadcell_raw;
+    t->arm_adc = in->arm_adc;
+    t->loadcell_age = si->loadcell_age_ms;
+    t->duty = enable ? out->duty : 409u;
+    uint32_t c = board_cycles() - t0;
+    t->cycles = (uint16_t)(c > 0xFFFFu ? 0xFFFFu : c);
+    t->theta_p = out->theta_p;
+    t->theta_m_n = out->theta_m_n;
+    t->theta_ref = out->theta_ref;
+    t->dtheta_p = out->dtheta_p;
+    t->dtheta_m = out->dtheta_m;
+    t->tau_act = out->tau_act;
+    t->tau_vsm = out->tau_vsm;
+    t->k_vsm = out->k_vsm;
+    t->tau_pay = out->tau_pay;
+    t->i_cmd = enable ? out->i_cmd : 0.0f;
+}
+
+/* Unless the PDC is still busy: the waiting acknowledgement (if any) and the telemetry frame
+ * in one transfer. */
+static void send_telemetry(const struct protocol_telemetry *t)
+{
+    uint8_t payload[1u + DUE_PROTOCOL_TELEMETRY_BYTES];
+    uint8_t frame[sizeof ack_frame + DUE_PROTOCOL_MAX_FRAME];
+    size_t pre = 0u;
+    if (!board_usart_tx_busy()) {
+        if (ack_len != 0u) {
+            pre = ack_len;
+            memcpy(frame, ack_frame, pre);
+            ack_len = 0u;
         }
+        size_t np = protocol_telemetry_pack(t, payload, sizeof payload);
+        size_t nf = protocol_frame_encode(payload, np, frame + pre, sizeof frame - pre);
+        (void)board_usart_send(frame, (uint32_t)(pre + nf));
+    }
+}
+
+void control_timer_irq(void);
+void control_timer_irq(void)
+{
+    static uint32_t overran; /* the previous interrupt took longer than the period */
+    uint32_t t0 = board_cycles();
+    board_control_timer_ack();
+    board_adc_start();
+
+    apply_pending_params();
+    struct due_hal_in in;
+    struct due_safety_inputs si;
+    read_sensors(&in, &si);
+    struct due_hal_out out;
+    due_control_step(&in, &out);
+    uint16_t active = check_safety(&si, &out, overran);
+    int enable = drive_motor(&out);
+    uint32_t k = tick;
+    tick = k + 1u;
+    if (telemetry_due()) {
+        struct protocol_telemetry t;
+        pack_telemetry(&t, k, t0, &in, &out, &si, active, enable);
+        send_telemetry(&t);
     }
     overran = (board_cycles() - t0) > PERIOD_CYCLES;
 }
