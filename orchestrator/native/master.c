@@ -1381,30 +1381,58 @@ static double next_table_event(Master *m, double t, double eps)
     return m->event_cursor < m->n_event_times ? m->event_times[m->event_cursor] : INFINITY;
 }
 
-/*
- * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (17
- * numbers): rows written, RHS evaluations, CVODE steps, state events, step events, time
- * events, CS steps, solver restarts, root-function evaluations, final time, Jacobian
- * evaluations, Jacobian reuses after a restart, ME event iterations, parameter changes,
- * error-test failures (ROSW: rejected steps), nonlinear-solver convergence failures, event
- * iterations skipped after CS samples (OPT_CONT_INPUTS).
- * Returns 0, or -1 with exo_master_error() set.
- */
-EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, double rtol,
-                           double atol, double max_step, double *out, size_t rows,
-                           double *stats)
-{
-    Solver s;
-    double *x = NULL, *xtmp = NULL, *atol_v = NULL;
-    size_t i, row = 0;
-    double t = t0;
-    int rc = -1, terminate = 0;
-    const double eps_scale = 1e-12;
-    int any_me = 0;
-    N_Vector s_ytmp = NULL;
-    double h_seg_max = 0.0;        /* largest step of the current segment */
+/* ---- the run, stage by stage ----------------------------------------------------------- */
 
-    memset(&s, 0, sizeof s);
+/* The loop state of one exo_master_run, handed from stage to stage. */
+typedef struct {
+    double t0, t_stop, dt_out;    /* the experiment */
+    double *out;                  /* rows x n_records, row-major (the caller's) */
+    size_t rows, row;             /* output rows wanted, rows written */
+    double t;                     /* the time the FMUs are at */
+    double eps;                   /* time tolerance around t, fixed for one pass of the loop */
+    double t_next;                /* the next stop: the earliest of t_cs, t_other, t_stop */
+    double t_cs;                  /* the next CS sample instant (INFINITY: none) */
+    double t_other;               /* the next other time event: FMU, ZOH breakpoint,
+                                     parameter change (INFINITY: none) */
+    int any_me;                   /* the system has ME FMUs */
+    int terminate;                /* an FMU asked to end the simulation */
+    double *x;                    /* the joint continuous states */
+    double *xtmp;                 /* the states at an output instant inside a step */
+    double *atol_v;               /* absolute tolerance of each state */
+    Solver s;                     /* CVODE (SOLVER_CVODE with states) */
+    N_Vector s_ytmp;              /* xtmp as a CVODE vector */
+    double h_seg_max;             /* largest step of the current segment (OPT_INIT_STEP) */
+} Run;
+
+/* What ended an integration segment (stage 4) at or before the next stop. */
+typedef struct {
+    int state_event, step_event, time_event;
+} SegmentEnd;
+
+/* The output instant of the next row. */
+static double output_time(const Run *r)
+{
+    return r->t0 + (double)r->row * r->dt_out;
+}
+
+/* The recorded variables at t into the next row. */
+static int record_output(Master *m, Run *r, double t)
+{
+    if (record_row(m, t, r->out + r->row * m->n_records)) return -1;
+    r->row++;
+    return 0;
+}
+
+/* A CS FMU whose next sample instant is t. */
+static int cs_due(const Fmu *f, const Run *r)
+{
+    return f->kind == KIND_CS && fabs(cs_next_sample(f, r->t0) - r->t) <= r->eps;
+}
+
+/* The counters and run flags of a fresh run from t0. */
+static void run_reset(Master *m, double t0)
+{
+    size_t i;
     m->error[0] = '\0';
     m->last_log[0] = '\0';
     m->n_rhs = m->n_roots_calls = m->n_steps = m->n_state_events = m->n_step_events = 0;
@@ -1421,13 +1449,21 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     m->jac_age = 0;
     m->cvode = NULL;
     for (i = 0; i < m->n_param_events; ++i) m->param_events[i].done = 0;
-    if (!(t_stop > t0) || !(dt_out > 0.0)) {
-        set_error(m, "need t_stop > t0 and dt_out > 0 (got t0 = %g, t_stop = %g, dt_out = %g)",
-                  t0, t_stop, dt_out);
-        return -1;
-    }
+}
 
-    /* layout of the joint state and event-indicator vectors */
+/* The loop state at t0, and the layout of the joint state and event-indicator vectors
+   (the CS FMUs back at their first sample). */
+static void run_start(Master *m, Run *r, double t0, double t_stop, double dt_out, double *out,
+                      size_t rows)
+{
+    size_t i;
+    memset(r, 0, sizeof *r);
+    r->t0 = t0;
+    r->t_stop = t_stop;
+    r->dt_out = dt_out;
+    r->out = out;
+    r->rows = rows;
+    r->t = t0;
     m->nx = m->nz = 0;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
@@ -1436,7 +1472,46 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
         m->nx += f->nx;
         m->nz += f->nz;
         f->k_step = 0;
+        r->any_me |= f->kind == KIND_ME;
     }
+}
+
+/* The read plans of the run: CS outputs, the ME outputs only CS FMUs read
+   (OPT_SAMPLED_READS), the recorded variables. */
+static int plan_run_reads(Master *m)
+{
+    size_t i;
+    unsigned char *cs_slot = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+    unsigned char *to_me = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+    const size_t nbuf = m->n_slots > m->n_records ? m->n_slots : m->n_records;
+    int bad = !cs_slot || !to_me;
+    free(m->slot_sampled);
+    m->slot_sampled = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
+    bad = bad || !m->slot_sampled;
+    for (i = 0; !bad && i < m->n_ports; ++i)
+        if (m->ports[i].src_slot >= 0 && m->fmus[m->ports[i].ref.fmu].kind == KIND_ME)
+            to_me[m->ports[i].src_slot] = 1;
+    for (i = 0; !bad && i < m->n_slots; ++i) {
+        cs_slot[i] = m->fmus[m->slots[i].fmu].kind == KIND_CS;
+        m->slot_sampled[i] = !cs_slot[i] && !to_me[i];   /* an ME output for CS inputs */
+    }
+    bad = bad || plan_reads(&m->cs_plan, m->slots, m->n_slots, cs_slot) ||
+          plan_reads(&m->sampled_plan, m->slots, m->n_slots, m->slot_sampled) ||
+          plan_reads(&m->rec_plan, m->records, m->n_records, NULL);
+    free(cs_slot);
+    free(to_me);
+    free(m->plan_buf);
+    m->plan_buf = (double *)calloc(nbuf ? nbuf : 1, sizeof(double));
+    if (bad || !m->plan_buf) {
+        set_error(m, "out of memory");
+        return -1;
+    }
+    return 0;
+}
+
+/* The run's buffers (sized by the layout) and read plans. */
+static int run_alloc(Master *m, Run *r)
+{
     free(m->slot_value);
     free(m->cont_x);
     free(m->port_last);
@@ -1455,424 +1530,497 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
     m->port_last = (double *)calloc(m->n_ports ? m->n_ports : 1, sizeof(double));
     m->port_known = (unsigned char *)calloc(m->n_ports ? m->n_ports : 1, 1);
     m->jac_cache = (double *)calloc(m->nx ? m->nx * m->nx : 1, sizeof(double));
-    x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
-    xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
-    {
-        unsigned char *cs_slot = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
-        unsigned char *to_me = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
-        const size_t nbuf = m->n_slots > m->n_records ? m->n_slots : m->n_records;
-        int bad = !cs_slot || !to_me;
-        free(m->slot_sampled);
-        m->slot_sampled = (unsigned char *)calloc(m->n_slots ? m->n_slots : 1, 1);
-        bad = bad || !m->slot_sampled;
-        for (i = 0; !bad && i < m->n_ports; ++i)
-            if (m->ports[i].src_slot >= 0 && m->fmus[m->ports[i].ref.fmu].kind == KIND_ME)
-                to_me[m->ports[i].src_slot] = 1;
-        for (i = 0; !bad && i < m->n_slots; ++i) {
-            cs_slot[i] = m->fmus[m->slots[i].fmu].kind == KIND_CS;
-            m->slot_sampled[i] = !cs_slot[i] && !to_me[i];   /* an ME output for CS inputs */
-        }
-        bad = bad || plan_reads(&m->cs_plan, m->slots, m->n_slots, cs_slot) ||
-              plan_reads(&m->sampled_plan, m->slots, m->n_slots, m->slot_sampled) ||
-              plan_reads(&m->rec_plan, m->records, m->n_records, NULL);
-        free(cs_slot);
-        free(to_me);
-        free(m->plan_buf);
-        m->plan_buf = (double *)calloc(nbuf ? nbuf : 1, sizeof(double));
-        if (bad || !m->plan_buf) {
-            set_error(m, "out of memory");
-            goto done;
-        }
-    }
+    r->x = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    r->xtmp = (double *)calloc(m->nx ? m->nx : 1, sizeof(double));
+    if (plan_run_reads(m)) return -1;
     if (!m->slot_value || !m->cont_x || !m->port_last || !m->port_known || !m->jac_cache ||
-        !x || !xtmp || !m->f0 || !m->x_save || !m->g_old || !m->g_new) {
+        !r->x || !r->xtmp || !m->f0 || !m->x_save || !m->g_old || !m->g_new) {
         set_error(m, "out of memory");
-        goto done;
+        return -1;
     }
+    return 0;
+}
+
+/* Every scheduled parameter change is after the start (the loop applies them at stops). */
+static int check_param_event_times(Master *m, double t0)
+{
+    size_t i;
     for (i = 0; i < m->n_param_events; ++i) {
         if (!(m->param_events[i].t > t0)) {
             set_error(m, "a scheduled parameter change at t = %g is not after the start "
                       "time %g (set the parameter's value instead)", m->param_events[i].t, t0);
-            goto done;
+            return -1;
         }
     }
+    return 0;
+}
 
-    /* instantiate, start values, initialisation mode */
+/* Instantiate every FMU, set its start values, set up the experiment, enter
+   initialisation mode. */
+static int instantiate_fmus(Master *m, const Run *r, double rtol)
+{
+    size_t i;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
-        if (load_fmu(m, f)) goto done;
-        if (apply_starts(m, f, t0)) goto done;
-        if (check(m, f, f->api.setup_experiment(f->c, fmi2True, rtol, t0, fmi2True, t_stop),
-                  "fmi2SetupExperiment", t0)) goto done;
-        if (check(m, f, f->api.enter_init(f->c), "fmi2EnterInitializationMode", t0)) goto done;
+        if (load_fmu(m, f)) return -1;
+        if (apply_starts(m, f, r->t0)) return -1;
+        if (check(m, f, f->api.setup_experiment(f->c, fmi2True, rtol, r->t0, fmi2True,
+                                                r->t_stop),
+                  "fmi2SetupExperiment", r->t0)) return -1;
+        if (check(m, f, f->api.enter_init(f->c), "fmi2EnterInitializationMode", r->t0))
+            return -1;
         f->initialized = 1;
     }
-    /* propagate initial values (twice: CS outputs feed ME inputs and back) */
+    return 0;
+}
+
+/* Propagate the initial values (twice: CS outputs feed ME inputs and back), leave
+   initialisation mode, the first event iteration of the ME FMUs (their states into x). */
+static int initialise_fmus(Master *m, Run *r)
+{
+    const double t0 = r->t0;
+    size_t i;
     for (i = 0; i < 2; ++i) {
-        if (run_schedule(m, t0)) goto done;
-        if (read_cs_slots(m, t0, -1, NULL)) goto done;
-        if (read_sampled_slots(m, t0) || write_cs_ports(m, t0, -1)) goto done;
+        if (run_schedule(m, t0)) return -1;
+        if (read_cs_slots(m, t0, -1, NULL)) return -1;
+        if (read_sampled_slots(m, t0) || write_cs_ports(m, t0, -1)) return -1;
     }
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
-        if (check(m, f, f->api.exit_init(f->c), "fmi2ExitInitializationMode", t0)) goto done;
+        if (check(m, f, f->api.exit_init(f->c), "fmi2ExitInitializationMode", t0)) return -1;
     }
-    if (read_cs_slots(m, t0, -1, NULL)) goto done;
-    for (i = 0; i < m->n_fmus; ++i) any_me |= m->fmus[i].kind == KIND_ME;
-    if (any_me && me_event_iteration(m, t0, x, 0, &terminate)) goto done;
-    if (!any_me && run_schedule(m, t0)) goto done;
-    /* absolute tolerances: atol times the nominal of each state (as FMPy and other FMI
-       tools scale them), so a motor speed of a few hundred rad/s and a link angle of a
-       fraction of a rad are integrated to the same relative accuracy */
-    if (m->nx) {
-        atol_v = (double *)malloc(m->nx * sizeof(double));
-        if (!atol_v) {
-            set_error(m, "out of memory");
-            goto done;
-        }
-        for (i = 0; i < m->n_fmus; ++i) {
-            Fmu *f = &m->fmus[i];
-            size_t j;
-            if (f->kind != KIND_ME || !f->nx) continue;
-            if (check(m, f, f->api.get_nominals(f->c, atol_v + f->x_off, f->nx),
-                      "fmi2GetNominalsOfContinuousStates", t0)) goto done;
-            for (j = 0; j < f->nx; ++j) {
-                const double nom = fabs(atol_v[f->x_off + j]);
-                atol_v[f->x_off + j] = atol * (nom > 0.0 && isfinite(nom) ? nom : 1.0);
-            }
+    if (read_cs_slots(m, t0, -1, NULL)) return -1;
+    if (r->any_me && me_event_iteration(m, t0, r->x, 0, &r->terminate)) return -1;
+    if (!r->any_me && run_schedule(m, t0)) return -1;
+    return 0;
+}
+
+/* Absolute tolerances: atol times the nominal of each state (as FMPy and other FMI tools
+   scale them), so a motor speed of a few hundred rad/s and a link angle of a fraction of a
+   rad are integrated to the same relative accuracy. */
+static int state_tolerances(Master *m, Run *r, double atol)
+{
+    size_t i, j;
+    if (!m->nx) return 0;
+    r->atol_v = (double *)malloc(m->nx * sizeof(double));
+    if (!r->atol_v) {
+        set_error(m, "out of memory");
+        return -1;
+    }
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind != KIND_ME || !f->nx) continue;
+        if (check(m, f, f->api.get_nominals(f->c, r->atol_v + f->x_off, f->nx),
+                  "fmi2GetNominalsOfContinuousStates", r->t0)) return -1;
+        for (j = 0; j < f->nx; ++j) {
+            const double nom = fabs(r->atol_v[f->x_off + j]);
+            r->atol_v[f->x_off + j] = atol * (nom > 0.0 && isfinite(nom) ? nom : 1.0);
         }
     }
-    if (m->nx && m->solver != SOLVER_CVODE) {
+    return 0;
+}
+
+/* The solver of the continuous states (none without states): a Rosenbrock-W method, with
+   the event indicators at t0 as the first g_old, or CVODE. */
+static int setup_solver(Master *m, Run *r, double rtol, double atol, double max_step)
+{
+    if (!m->nx) return 0;
+    if (m->solver != SOLVER_CVODE) {
         m->rosw = rosw_new(m->nx, m->solver == SOLVER_ROS23 ? &ROSW_ROS23 : &ROSW_ROS34PW2,
                            rtol, atol, max_step);
         if (!m->rosw) {
             set_error(m, "out of memory (Rosenbrock-W solver, %zu states)", m->nx);
-            goto done;
+            return -1;
         }
-        memcpy(m->rosw->atol_v, atol_v, m->nx * sizeof(double));
-        if (m->nz && eval_roots(m, t0, x, m->g_old)) goto done;
-    } else if (m->nx) {
-        if (solver_new(m, &s, t0, x, rtol, atol_v, max_step)) goto done;
-        s_ytmp = N_VMake_Serial((sunindextype)m->nx, xtmp, s.ctx);
-        if (!s_ytmp) goto done;
+        memcpy(m->rosw->atol_v, r->atol_v, m->nx * sizeof(double));
+        if (m->nz && eval_roots(m, r->t0, r->x, m->g_old)) return -1;
+        return 0;
     }
+    if (solver_new(m, &r->s, r->t0, r->x, rtol, r->atol_v, max_step)) return -1;
+    r->s_ytmp = N_VMake_Serial((sunindextype)m->nx, r->xtmp, r->s.ctx);
+    return r->s_ytmp ? 0 : -1;
+}
 
-    while (!terminate) {
-        double t_next = t_stop, t_out, t_cs = INFINITY, t_other = INFINITY;
-        int any_cs_due = 0;
-        const double eps = eps_scale * (fabs(t) > 1.0 ? fabs(t) : 1.0);
+/* Stage 1a: the CS FMUs due at t step (inputs at t), their outputs held from t on;
+   *changed is set when a held output changed. */
+static int step_due_cs_fmus(Master *m, Run *r, int *changed)
+{
+    size_t i;
+    /* scheduled parameter changes of CS FMUs: before their first step at or after the
+       change's time */
+    if (apply_param_events(m, r->t, r->eps, KIND_CS)) return -1;
+    if (read_sampled_slots(m, r->t)) return -1;
+    for (i = 0; i < m->n_fmus; ++i) {   /* Jacobi: all due FMUs see the same inputs */
+        if (cs_due(&m->fmus[i], r) && write_cs_ports(m, r->t, (int)i)) return -1;
+    }
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        double h;
+        if (!cs_due(f, r)) continue;
+        h = cs_next_sample(f, r->t0) + f->period - r->t;
+        f->k_step++;
+        if (check(m, f, f->api.do_step(f->c, r->t, h, fmi2True), "fmi2DoStep", r->t))
+            return -1;
+        m->n_cs_steps++;
+        if (read_cs_slots(m, r->t, (int)i, changed)) return -1;
+    }
+    return 0;
+}
 
-        /* 1. the CS FMUs due now step (inputs at t), outputs held from t on */
-        for (i = 0; i < m->n_fmus; ++i) {
-            Fmu *f = &m->fmus[i];
-            if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps) any_cs_due = 1;
-        }
-        if (any_cs_due) {
-            int changed = 0;
-            /* scheduled parameter changes of CS FMUs: before their first step at or after
-               the change's time */
-            if (apply_param_events(m, t, eps, KIND_CS)) goto done;
-            if (read_sampled_slots(m, t)) goto done;
-            for (i = 0; i < m->n_fmus; ++i) {   /* Jacobi: all due FMUs see the same inputs */
-                Fmu *f = &m->fmus[i];
-                if (f->kind == KIND_CS && fabs(cs_next_sample(f, t0) - t) <= eps &&
-                    write_cs_ports(m, t, (int)i)) goto done;
-            }
-            for (i = 0; i < m->n_fmus; ++i) {
-                Fmu *f = &m->fmus[i];
-                double h;
-                if (f->kind != KIND_CS || fabs(cs_next_sample(f, t0) - t) > eps) continue;
-                h = cs_next_sample(f, t0) + f->period - t;
-                f->k_step++;
-                if (check(m, f, f->api.do_step(f->c, t, h, fmi2True), "fmi2DoStep", t))
-                    goto done;
-                m->n_cs_steps++;
-                if (read_cs_slots(m, t, (int)i, &changed)) goto done;
-            }
-            /* the held outputs changed: an event for the ME FMUs (with OPT_MERGE_EVENTS
-               none when no held value changed and the FMUs' states are all integrated) */
-            if (any_me && (changed || !(m->opt & OPT_MERGE_EVENTS) || !m->nx)) {
-                int need_event = 1;
-                if (m->rosw && changed && (m->opt & OPT_CONT_INPUTS) &&
-                    (m->opt & OPT_MERGE_EVENTS) && m->me_continuous &&
-                    sample_needs_event(m, t, x, &need_event)) goto done;
-                if (need_event) {
-                    if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
-                    if (m->rosw && m->nz && eval_roots(m, t, x, m->g_old)) goto done;
-                } else {
-                    m->n_skipped_iterations++;
-                }
-                if (m->nx && !m->rosw) {
-                    if (solver_restart(m, &s, t, x, h_seg_max)) goto done;
-                    h_seg_max = 0.0;
-                }
-                if (m->nx) m->seg_t0 = t;
-            }
-        }
+/* Stage 1b: the held outputs changed: an event for the ME FMUs (with OPT_MERGE_EVENTS none
+   when no held value changed and the FMUs' states are all integrated; with OPT_CONT_INPUTS
+   and a Rosenbrock-W solver none when only continuous-time inputs changed) and a new
+   segment (CVODE restarts). */
+static int events_after_samples(Master *m, Run *r, int changed)
+{
+    int need_event = 1;
+    if (!(r->any_me && (changed || !(m->opt & OPT_MERGE_EVENTS) || !m->nx))) return 0;
+    if (m->rosw && changed && (m->opt & OPT_CONT_INPUTS) && (m->opt & OPT_MERGE_EVENTS) &&
+        m->me_continuous && sample_needs_event(m, r->t, r->x, &need_event)) return -1;
+    if (need_event) {
+        if (me_event_iteration(m, r->t, r->x, 1, &r->terminate)) return -1;
+        if (m->rosw && m->nz && eval_roots(m, r->t, r->x, m->g_old)) return -1;
+    } else {
+        m->n_skipped_iterations++;
+    }
+    if (m->nx && !m->rosw) {
+        if (solver_restart(m, &r->s, r->t, r->x, r->h_seg_max)) return -1;
+        r->h_seg_max = 0.0;
+    }
+    if (m->nx) m->seg_t0 = r->t;
+    return 0;
+}
 
-        /* 2. record the output instants at t (values after the events at t) */
-        while (row < rows) {
-            t_out = t0 + (double)row * dt_out;
-            if (t_out > t + eps) break;
-            if (any_me && !m->nx && run_schedule(m, t)) goto done;
-            if (record_row(m, t, out + row * m->n_records)) goto done;
-            row++;
-        }
-        if (t >= t_stop - eps || terminate) break;
+/* Stage 1: advance the CS FMUs due at t to their next communication point. */
+static int advance_cs_fmus(Master *m, Run *r)
+{
+    int changed = 0, any_due = 0;
+    size_t i;
+    for (i = 0; i < m->n_fmus; ++i) any_due |= cs_due(&m->fmus[i], r);
+    if (!any_due) return 0;
+    if (step_due_cs_fmus(m, r, &changed)) return -1;
+    return events_after_samples(m, r, changed);
+}
 
-        /* 3. the next stop: CS sample, FMU time event, ZOH breakpoint, parameter change,
-           end */
-        for (i = 0; i < m->n_fmus; ++i) {
-            Fmu *f = &m->fmus[i];
-            if (f->kind == KIND_CS) {
-                const double ts = cs_next_sample(f, t0);
-                if (ts < t_cs) t_cs = ts;
-            } else if (f->next_event_time > t + eps && f->next_event_time < t_other) {
-                t_other = f->next_event_time;
-            }
-        }
-        {
-            const double te = next_table_event(m, t, eps);
-            const double tp = next_param_event(m, t, eps);
-            if (te < t_other) t_other = te;
-            if (tp < t_other) t_other = tp;
-        }
-        if (t_cs < t_next) t_next = t_cs;
-        if (t_other < t_next) t_next = t_other;
+/* Stage 2: record the output instants at t (values after the events at t). */
+static int record_outputs_at_t(Master *m, Run *r)
+{
+    while (r->row < r->rows) {
+        if (output_time(r) > r->t + r->eps) break;
+        if (r->any_me && !m->nx && run_schedule(m, r->t)) return -1;
+        if (record_output(m, r, r->t)) return -1;
+    }
+    return 0;
+}
 
-        /* 4. integrate to t_next (or to the first state or step event before it) */
-        if (m->nx == 0) {
-            /* no continuous states: the output instants before t_next are read directly */
-            while (row < rows) {
-                t_out = t0 + (double)row * dt_out;
-                if (t_out >= t_next - eps) break;
-                m->left_limit = 1;
-                for (i = 0; i < m->n_fmus; ++i) {
-                    Fmu *f = &m->fmus[i];
-                    if (f->kind == KIND_ME &&
-                        check(m, f, f->api.set_time(f->c, t_out), "fmi2SetTime", t_out))
-                        goto done;
-                }
-                if (run_schedule(m, t_out)) goto done;
-                m->left_limit = 0;
-                if (record_row(m, t_out, out + row * m->n_records)) goto done;
-                row++;
-            }
-            t = t_next;
-            m->seg_t0 = t;
-            m->n_time_events++;
-            if (any_me && me_event_iteration(m, t, x, 1, &terminate)) goto done;
-        } else if (m->rosw) {
-            /* one-step Rosenbrock-W steps to t_next; output instants inside a step come
-               from the ode23s continuous extension (ROS34PW2: an output instant ends a
-               step), state events are located inside the step */
-            int state_event = 0, step_event = 0, time_event = 0;
-            const size_t nxb = m->nx * sizeof(double);
-            const int dense = m->solver == SOLVER_ROS23;   /* has a continuous extension */
-            for (;;) {
-                double t_lim = t_next, h_taken = 0.0, t_new;
-                if (row < rows && !dense) {
-                    t_out = t0 + (double)row * dt_out;
-                    if (t_out > t + eps && t_out < t_next - eps) t_lim = t_out;
-                }
-                m->left_limit = 1;
-                if (eval_rhs(m, t, x, m->f0)) goto done;
-                memcpy(m->x_save, x, nxb);
-                if (rosw_step(m->rosw, rosw_rhs, m, t, x, m->f0, t_lim - t, &h_taken)) {
-                    if (m->error[0] == '\0') set_error(m, "%s", m->rosw->error);
-                    {
-                        char buf[ERR_LEN];
-                        snprintf(buf, sizeof buf, "%s", m->error);
-                        snprintf(m->error, sizeof m->error,
-                                 "integration failed at t = %.9g (Rosenbrock-W): %.1900s", t,
-                                 buf);
-                    }
-                    goto done;
-                }
-                t_new = (t_lim - (t + h_taken) <= eps) ? t_lim : t + h_taken;
-                m->n_steps++;
-                if (m->nz) {
-                    if (eval_roots(m, t_new, x, m->g_new)) goto done;
-                    if (crossed(m->g_old, m->g_new, m->nz)) {
-                        double tau = 0.0;
-                        if (rosw_locate(m, t, t_new - t, x, &tau)) goto done;
-                        t_new = t + tau;
-                        state_event = 1;
-                    }
-                    memcpy(m->g_old, m->g_new, m->nz * sizeof(double));
-                }
-                /* output instants inside the step: its continuous extension (the step's
-                   stages are those of the last attempt, except after an event search, which
-                   tried other sizes: then the step to the event is made once more) */
-                if (dense && row < rows && t0 + (double)row * dt_out < t_new - eps) {
-                    const double h_step = t_new - t;
-                    if (state_event) {
-                        double err = 0.0;
-                        if (rosw_attempt(m->rosw, rosw_rhs, m, t, m->x_save, m->f0, h_step,
-                                         &err) < 0) goto done;
-                    }
-                    while (row < rows) {
-                        t_out = t0 + (double)row * dt_out;
-                        double sfrac;
-                        if (t_out >= t_new - eps) break;
-                        sfrac = (t_out - t) / h_step;
-                        rosw_dense(m->rosw, m->x_save, h_step, sfrac > 0.0 ? sfrac : 0.0, xtmp);
-                        m->left_limit = 1;
-                        if (set_continuous(m, t_out, xtmp)) goto done;
-                        if (record_row(m, t_out, out + row * m->n_records)) goto done;
-                        row++;
-                    }
-                }
-                if (set_continuous(m, t_new, x)) goto done;
-                for (i = 0; i < m->n_fmus; ++i) {
-                    Fmu *f = &m->fmus[i];
-                    fmi2Boolean enter = fmi2False, term = fmi2False;
-                    if (f->kind != KIND_ME) continue;
-                    if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter,
-                                                                     &term),
-                              "fmi2CompletedIntegratorStep", t_new)) goto done;
-                    if (enter) step_event = 1;
-                    if (term) terminate = 1;
-                }
-                m->left_limit = 0;
-                if (!state_event && t_new >= t_next - eps) time_event = 1;
-                t = t_new;
-                if (state_event || step_event || time_event || terminate) break;
-                /* an output instant at the end of a step inside the segment */
-                while (row < rows && t0 + (double)row * dt_out <= t + eps) {
-                    m->left_limit = 1;
-                    if (record_row(m, t, out + row * m->n_records)) goto done;
-                    m->left_limit = 0;
-                    row++;
-                }
-            }
-            if (time_event) t = t_next;
-            m->n_state_events += state_event;
-            m->n_step_events += step_event;
-            m->n_time_events += time_event;
-            if (!((m->opt & OPT_MERGE_EVENTS) && time_event && !state_event && !step_event &&
-                  !terminate && t_cs <= t_next && t_other > t_next + eps)) {
-                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
-                /* discrete states or parameters may have changed the dynamics */
-                if (state_event || step_event || !(t_cs <= t_next)) rosw_invalidate_jacobian(m->rosw);
-                if (m->nz && eval_roots(m, t, x, m->g_old)) goto done;
-            }
-            m->seg_t0 = t;
-        } else {
-            realtype tret = t;
-            int state_event = 0, step_event = 0, time_event = 0;
-            if (CVodeSetStopTime(s.cvode, t_next) < 0) goto done;
-            for (;;) {
-                int flag;
-                realtype h_last = 0.0;
-                m->left_limit = 1;
-                flag = CVode(s.cvode, t_next, s.y, &tret, CV_ONE_STEP);
-                m->left_limit = 0;
-                if (flag < 0) {
-                    char buf[ERR_LEN];
-                    if (m->error[0] == '\0') set_error(m, "CVODE failed (flag %d)", flag);
-                    snprintf(buf, sizeof buf, "%s", m->error);
-                    snprintf(m->error, sizeof m->error, "integration failed at t = %.9g: %.1900s",
-                             (double)tret, buf);
-                    goto done;
-                }
-                m->n_steps++;
-                m->jac_age++;
-                if (CVodeGetLastStep(s.cvode, &h_last) == CV_SUCCESS && h_last > h_seg_max)
-                    h_seg_max = h_last;
-                /* output instants before tret: interpolated within the last step */
-                while (row < rows) {
-                    t_out = t0 + (double)row * dt_out;
-                    if (t_out >= (double)tret - eps) break;
-                    if (CVodeGetDky(s.cvode, t_out, 0, s_ytmp) < 0) {
-                        set_error(m, "CVODE could not interpolate at t = %.9g", t_out);
-                        goto done;
-                    }
-                    m->left_limit = 1;
-                    if (set_continuous(m, t_out, xtmp)) goto done;
-                    m->left_limit = 0;
-                    if (record_row(m, t_out, out + row * m->n_records)) goto done;
-                    row++;
-                }
-                /* the FMUs at the accepted step; step events */
-                for (i = 0; i < m->nx; ++i) x[i] = NV_Ith_S(s.y, i);
-                if (flag == CV_ROOT_RETURN) state_event = 1;
-                if (flag == CV_TSTOP_RETURN || (double)tret >= t_next - eps) time_event = 1;
-                m->left_limit = 1;
-                if (set_continuous(m, tret, x)) goto done;
-                m->left_limit = 0;
-                for (i = 0; i < m->n_fmus; ++i) {
-                    Fmu *f = &m->fmus[i];
-                    fmi2Boolean enter = fmi2False, term = fmi2False;
-                    if (f->kind != KIND_ME) continue;
-                    if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter,
-                                                                     &term),
-                              "fmi2CompletedIntegratorStep", tret)) goto done;
-                    if (enter) step_event = 1;
-                    if (term) terminate = 1;
-                }
-                if (state_event || step_event || time_event || terminate) break;
-            }
-            t = time_event ? t_next : (double)tret;
-            m->n_state_events += state_event;
-            m->n_step_events += step_event;
-            m->n_time_events += time_event;
-            /* ME event iteration at t (right limits of the signals); restart the solver.
-               With OPT_MERGE_EVENTS, a stop that is only a CS sample gets its event
-               iteration after the CS step (step 1), if the step changed a held value. */
-            if (!((m->opt & OPT_MERGE_EVENTS) && time_event && !state_event && !step_event &&
-                  !terminate && t_cs <= t_next && t_other > t_next + eps)) {
-                if (me_event_iteration(m, t, x, 1, &terminate)) goto done;
-                /* after a state or step event the FMU may have re-initialised its states
-                   (an impact, a slip): CVODE restarts at order 1 and picks its own first
-                   step; the previous segment's largest step (OPT_INIT_STEP) can be orders
-                   of magnitude too long there and ends in repeated error-test failures */
-                if (solver_restart(m, &s, t, x,
-                                   state_event || step_event ? 0.0 : h_seg_max)) goto done;
-                h_seg_max = 0.0;
-                m->seg_t0 = t;
-            } else {
-                /* the ME FMUs stay in continuous-time mode at (t, x); values at t are the
-                   left limits, equal to the right ones (no breakpoint, no event here) */
-                m->seg_t0 = t;
-            }
+/* Stage 3: the next stop: CS sample, FMU time event, ZOH breakpoint, parameter change,
+   end. */
+static void find_next_stop(Master *m, Run *r)
+{
+    size_t i;
+    r->t_cs = r->t_other = INFINITY;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        if (f->kind == KIND_CS) {
+            const double ts = cs_next_sample(f, r->t0);
+            if (ts < r->t_cs) r->t_cs = ts;
+        } else if (f->next_event_time > r->t + r->eps && f->next_event_time < r->t_other) {
+            r->t_other = f->next_event_time;
         }
     }
-    rc = 0;
-done:
-    if (s.cvode && !(m->opt & OPT_JAC_CACHE)) {
+    {
+        const double te = next_table_event(m, r->t, r->eps);
+        const double tp = next_param_event(m, r->t, r->eps);
+        if (te < r->t_other) r->t_other = te;
+        if (tp < r->t_other) r->t_other = tp;
+    }
+    r->t_next = r->t_stop;
+    if (r->t_cs < r->t_next) r->t_next = r->t_cs;
+    if (r->t_other < r->t_next) r->t_next = r->t_other;
+}
+
+/* Stage 4 without continuous states: the output instants before the next stop are read
+   directly; the stop is a time event. */
+static int advance_without_states(Master *m, Run *r)
+{
+    size_t i;
+    while (r->row < r->rows) {
+        const double t_out = output_time(r);
+        if (t_out >= r->t_next - r->eps) break;
+        m->left_limit = 1;
+        for (i = 0; i < m->n_fmus; ++i) {
+            Fmu *f = &m->fmus[i];
+            if (f->kind == KIND_ME &&
+                check(m, f, f->api.set_time(f->c, t_out), "fmi2SetTime", t_out))
+                return -1;
+        }
+        if (run_schedule(m, t_out)) return -1;
+        m->left_limit = 0;
+        if (record_output(m, r, t_out)) return -1;
+    }
+    r->t = r->t_next;
+    m->seg_t0 = r->t;
+    m->n_time_events++;
+    if (r->any_me && me_event_iteration(m, r->t, r->x, 1, &r->terminate)) return -1;
+    return 0;
+}
+
+/* fmi2CompletedIntegratorStep of the ME FMUs at the accepted step's end t: *step_event when
+   one of them asks for an event, r->terminate when one asks to stop. */
+static int completed_integrator_step(Master *m, Run *r, double t, int *step_event)
+{
+    size_t i;
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        fmi2Boolean enter = fmi2False, term = fmi2False;
+        if (f->kind != KIND_ME) continue;
+        if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter, &term),
+                  "fmi2CompletedIntegratorStep", t)) return -1;
+        if (enter) *step_event = 1;
+        if (term) r->terminate = 1;
+    }
+    return 0;
+}
+
+/* The output instants inside the accepted Rosenbrock-W step t -> t_new from the ode23s
+   pair's continuous extension (the step's stages are those of the last attempt, except
+   after an event search, which tried other sizes: then the step to the event is made once
+   more). */
+static int rosw_dense_outputs(Master *m, Run *r, double t, double t_new, int state_event)
+{
+    const double h_step = t_new - t;
+    if (!(r->row < r->rows && output_time(r) < t_new - r->eps)) return 0;
+    if (state_event) {
+        double err = 0.0;
+        if (rosw_attempt(m->rosw, rosw_rhs, m, t, m->x_save, m->f0, h_step, &err) < 0)
+            return -1;
+    }
+    while (r->row < r->rows) {
+        const double t_out = output_time(r);
+        double sfrac;
+        if (t_out >= t_new - r->eps) break;
+        sfrac = (t_out - t) / h_step;
+        rosw_dense(m->rosw, m->x_save, h_step, sfrac > 0.0 ? sfrac : 0.0, r->xtmp);
+        m->left_limit = 1;
+        if (set_continuous(m, t_out, r->xtmp)) return -1;
+        if (record_output(m, r, t_out)) return -1;
+    }
+    return 0;
+}
+
+/*
+ * Stage 4 with a Rosenbrock-W solver: one-step steps from t to the next stop, or to the
+ * first state or step event before it; output instants inside a step come from the ode23s
+ * continuous extension (ROS34PW2: an output instant ends a step), state events are located
+ * inside the step.  r->t follows the accepted steps (the stop itself at a time event).
+ */
+static int integrate_rosw(Master *m, Run *r, SegmentEnd *end)
+{
+    const size_t nxb = m->nx * sizeof(double);
+    const int dense = m->solver == SOLVER_ROS23;   /* has a continuous extension */
+    const double eps = r->eps;
+    double *x = r->x;
+    memset(end, 0, sizeof *end);
+    for (;;) {
+        const double t = r->t;
+        double t_lim = r->t_next, h_taken = 0.0, t_new;
+        if (r->row < r->rows && !dense) {
+            const double t_out = output_time(r);
+            if (t_out > t + eps && t_out < r->t_next - eps) t_lim = t_out;
+        }
+        m->left_limit = 1;
+        if (eval_rhs(m, t, x, m->f0)) return -1;
+        memcpy(m->x_save, x, nxb);
+        if (rosw_step(m->rosw, rosw_rhs, m, t, x, m->f0, t_lim - t, &h_taken)) {
+            char buf[ERR_LEN];
+            if (m->error[0] == '\0') set_error(m, "%s", m->rosw->error);
+            snprintf(buf, sizeof buf, "%s", m->error);
+            snprintf(m->error, sizeof m->error,
+                     "integration failed at t = %.9g (Rosenbrock-W): %.1900s", t, buf);
+            return -1;
+        }
+        t_new = (t_lim - (t + h_taken) <= eps) ? t_lim : t + h_taken;
+        m->n_steps++;
+        if (m->nz) {
+            if (eval_roots(m, t_new, x, m->g_new)) return -1;
+            if (crossed(m->g_old, m->g_new, m->nz)) {
+                double tau = 0.0;
+                if (rosw_locate(m, t, t_new - t, x, &tau)) return -1;
+                t_new = t + tau;
+                end->state_event = 1;
+            }
+            memcpy(m->g_old, m->g_new, m->nz * sizeof(double));
+        }
+        if (dense && rosw_dense_outputs(m, r, t, t_new, end->state_event)) return -1;
+        if (set_continuous(m, t_new, x)) return -1;
+        if (completed_integrator_step(m, r, t_new, &end->step_event)) return -1;
+        m->left_limit = 0;
+        if (!end->state_event && t_new >= r->t_next - eps) end->time_event = 1;
+        r->t = t_new;
+        if (end->state_event || end->step_event || end->time_event || r->terminate) break;
+        /* an output instant at the end of a step inside the segment */
+        while (r->row < r->rows && output_time(r) <= r->t + eps) {
+            m->left_limit = 1;
+            if (record_output(m, r, r->t)) return -1;
+            m->left_limit = 0;
+        }
+    }
+    if (end->time_event) r->t = r->t_next;
+    return 0;
+}
+
+/* The output instants before tret, interpolated within CVODE's last step. */
+static int cvode_outputs_in_step(Master *m, Run *r, double tret)
+{
+    while (r->row < r->rows) {
+        const double t_out = output_time(r);
+        if (t_out >= tret - r->eps) break;
+        if (CVodeGetDky(r->s.cvode, t_out, 0, r->s_ytmp) < 0) {
+            set_error(m, "CVODE could not interpolate at t = %.9g", t_out);
+            return -1;
+        }
+        m->left_limit = 1;
+        if (set_continuous(m, t_out, r->xtmp)) return -1;
+        m->left_limit = 0;
+        if (record_output(m, r, t_out)) return -1;
+    }
+    return 0;
+}
+
+/*
+ * Stage 4 with CVODE: its internal steps from t to the next stop (its stop time), or to the
+ * first state event (a root) or step event before it; output instants inside a step are
+ * interpolated.  r->t is the end of the last step (the stop itself at a time event).
+ */
+static int integrate_cvode(Master *m, Run *r, SegmentEnd *end)
+{
+    Solver *s = &r->s;
+    realtype tret = r->t;
+    size_t i;
+    memset(end, 0, sizeof *end);
+    if (CVodeSetStopTime(s->cvode, r->t_next) < 0) return -1;
+    for (;;) {
+        int flag;
+        realtype h_last = 0.0;
+        m->left_limit = 1;
+        flag = CVode(s->cvode, r->t_next, s->y, &tret, CV_ONE_STEP);
+        m->left_limit = 0;
+        if (flag < 0) {
+            char buf[ERR_LEN];
+            if (m->error[0] == '\0') set_error(m, "CVODE failed (flag %d)", flag);
+            snprintf(buf, sizeof buf, "%s", m->error);
+            snprintf(m->error, sizeof m->error, "integration failed at t = %.9g: %.1900s",
+                     (double)tret, buf);
+            return -1;
+        }
+        m->n_steps++;
+        m->jac_age++;
+        if (CVodeGetLastStep(s->cvode, &h_last) == CV_SUCCESS && h_last > r->h_seg_max)
+            r->h_seg_max = h_last;
+        if (cvode_outputs_in_step(m, r, (double)tret)) return -1;
+        /* the FMUs at the accepted step; step events */
+        for (i = 0; i < m->nx; ++i) r->x[i] = NV_Ith_S(s->y, i);
+        if (flag == CV_ROOT_RETURN) end->state_event = 1;
+        if (flag == CV_TSTOP_RETURN || (double)tret >= r->t_next - r->eps) end->time_event = 1;
+        m->left_limit = 1;
+        if (set_continuous(m, tret, r->x)) return -1;
+        m->left_limit = 0;
+        if (completed_integrator_step(m, r, tret, &end->step_event)) return -1;
+        if (end->state_event || end->step_event || end->time_event || r->terminate) break;
+    }
+    r->t = end->time_event ? r->t_next : (double)tret;
+    return 0;
+}
+
+/* With OPT_MERGE_EVENTS, a stop that is only a CS sample gets its event iteration after the
+   CS step (stage 1), if the step changed a held value: none at the stop itself. */
+static int stop_is_only_a_sample(const Master *m, const Run *r, const SegmentEnd *end)
+{
+    return (m->opt & OPT_MERGE_EVENTS) && end->time_event && !end->state_event &&
+           !end->step_event && !r->terminate && r->t_cs <= r->t_next &&
+           r->t_other > r->t_next + r->eps;
+}
+
+/* Stage 5: the events that ended the segment at t: the ME event iteration at t (right
+   limits of the signals) and a new segment of the solver. */
+static int events_at_stop(Master *m, Run *r, const SegmentEnd *end)
+{
+    m->n_state_events += end->state_event;
+    m->n_step_events += end->step_event;
+    m->n_time_events += end->time_event;
+    if (stop_is_only_a_sample(m, r, end)) {
+        /* the ME FMUs stay in continuous-time mode at (t, x); values at t are the left
+           limits, equal to the right ones (no breakpoint, no event here) */
+        m->seg_t0 = r->t;
+        return 0;
+    }
+    if (me_event_iteration(m, r->t, r->x, 1, &r->terminate)) return -1;
+    if (m->rosw) {
+        /* discrete states or parameters may have changed the dynamics */
+        if (end->state_event || end->step_event || !(r->t_cs <= r->t_next))
+            rosw_invalidate_jacobian(m->rosw);
+        if (m->nz && eval_roots(m, r->t, r->x, m->g_old)) return -1;
+    } else {
+        /* after a state or step event the FMU may have re-initialised its states (an
+           impact, a slip): CVODE restarts at order 1 and picks its own first step; the
+           previous segment's largest step (OPT_INIT_STEP) can be orders of magnitude too
+           long there and ends in repeated error-test failures */
+        if (solver_restart(m, &r->s, r->t, r->x,
+                           end->state_event || end->step_event ? 0.0 : r->h_seg_max))
+            return -1;
+        r->h_seg_max = 0.0;
+    }
+    m->seg_t0 = r->t;
+    return 0;
+}
+
+/* The solvers' own counters into the master's (CVODE's restart with the solver: the ones
+   of the last segment). */
+static void add_solver_counters(Master *m, const Run *r)
+{
+    if (r->s.cvode && !(m->opt & OPT_JAC_CACHE)) {
         long int nje = 0;
-        CVodeGetNumJacEvals(s.cvode, &nje);
+        CVodeGetNumJacEvals(r->s.cvode, &nje);
         m->n_jac += nje;
     }
-    if (s.cvode) solver_counters(m, s.cvode);
+    if (r->s.cvode) solver_counters(m, r->s.cvode);
     if (m->rosw) {
         m->n_jac += m->rosw->n_jac;
         m->n_err_fails += m->rosw->n_rejected;
     }
-    if (stats) {
-        stats[0] = (double)row;
-        stats[1] = (double)m->n_rhs;
-        stats[2] = (double)m->n_steps;
-        stats[3] = (double)m->n_state_events;
-        stats[4] = (double)m->n_step_events;
-        stats[5] = (double)m->n_time_events;
-        stats[6] = (double)m->n_cs_steps;
-        stats[7] = (double)m->n_reinit;
-        stats[8] = (double)m->n_roots_calls;
-        stats[9] = t;
-        stats[10] = (double)m->n_jac;
-        stats[11] = (double)m->n_jac_reused;
-        stats[12] = (double)m->n_event_iterations;
-        stats[13] = (double)m->n_param_events_done;
-        stats[14] = (double)m->n_err_fails;
-        stats[15] = (double)m->n_conv_fails;
-        stats[16] = (double)m->n_skipped_iterations;
-    }
+}
+
+/* The 17 numbers of exo_master_run's stats (none when stats is NULL). */
+static void write_stats(const Master *m, const Run *r, double *stats)
+{
+    if (!stats) return;
+    stats[0] = (double)r->row;
+    stats[1] = (double)m->n_rhs;
+    stats[2] = (double)m->n_steps;
+    stats[3] = (double)m->n_state_events;
+    stats[4] = (double)m->n_step_events;
+    stats[5] = (double)m->n_time_events;
+    stats[6] = (double)m->n_cs_steps;
+    stats[7] = (double)m->n_reinit;
+    stats[8] = (double)m->n_roots_calls;
+    stats[9] = r->t;
+    stats[10] = (double)m->n_jac;
+    stats[11] = (double)m->n_jac_reused;
+    stats[12] = (double)m->n_event_iterations;
+    stats[13] = (double)m->n_param_events_done;
+    stats[14] = (double)m->n_err_fails;
+    stats[15] = (double)m->n_conv_fails;
+    stats[16] = (double)m->n_skipped_iterations;
+}
+
+/* Free the solvers, terminate and free the FMU instances, free the loop's buffers. */
+static void run_teardown(Master *m, Run *r)
+{
+    size_t i;
     rosw_free(m->rosw);
     m->rosw = NULL;
-    if (s_ytmp) N_VDestroy(s_ytmp);
-    solver_free(&s);
+    if (r->s_ytmp) N_VDestroy(r->s_ytmp);
+    solver_free(&r->s);
     m->cvode = NULL;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
@@ -1883,9 +2031,60 @@ done:
         }
         f->initialized = 0;
     }
-    free(x);
-    free(xtmp);
-    free(atol_v);
+    free(r->x);
+    free(r->xtmp);
+    free(r->atol_v);
+}
+
+/*
+ * Run from t0 to t_stop.  out: rows x n_records (row-major) at t0 + j dt_out; stats (17
+ * numbers): rows written, RHS evaluations, CVODE steps, state events, step events, time
+ * events, CS steps, solver restarts, root-function evaluations, final time, Jacobian
+ * evaluations, Jacobian reuses after a restart, ME event iterations, parameter changes,
+ * error-test failures (ROSW: rejected steps), nonlinear-solver convergence failures, event
+ * iterations skipped after CS samples (OPT_CONT_INPUTS).
+ * Returns 0, or -1 with exo_master_error() set.
+ */
+EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, double rtol,
+                           double atol, double max_step, double *out, size_t rows,
+                           double *stats)
+{
+    Run r;
+    int rc = -1;
+
+    run_reset(m, t0);
+    if (!(t_stop > t0) || !(dt_out > 0.0)) {
+        set_error(m, "need t_stop > t0 and dt_out > 0 (got t0 = %g, t_stop = %g, dt_out = %g)",
+                  t0, t_stop, dt_out);
+        return -1;
+    }
+    run_start(m, &r, t0, t_stop, dt_out, out, rows);
+    if (run_alloc(m, &r) || check_param_event_times(m, t0) || instantiate_fmus(m, &r, rtol) ||
+        initialise_fmus(m, &r) || state_tolerances(m, &r, atol) ||
+        setup_solver(m, &r, rtol, atol, max_step))
+        goto done;
+
+    /* one pass per stop: the samples at t (1), the outputs at t (2), the next stop (3), the
+       segment to it (4) and the events that end it (5) */
+    while (!r.terminate) {
+        SegmentEnd end;
+        r.eps = 1e-12 * (fabs(r.t) > 1.0 ? fabs(r.t) : 1.0);
+        if (advance_cs_fmus(m, &r)) goto done;
+        if (record_outputs_at_t(m, &r)) goto done;
+        if (r.t >= t_stop - r.eps || r.terminate) break;
+        find_next_stop(m, &r);
+        if (m->nx == 0) {
+            if (advance_without_states(m, &r)) goto done;
+            continue;
+        }
+        if (m->rosw ? integrate_rosw(m, &r, &end) : integrate_cvode(m, &r, &end)) goto done;
+        if (events_at_stop(m, &r, &end)) goto done;
+    }
+    rc = 0;
+done:
+    add_solver_counters(m, &r);
+    write_stats(m, &r, stats);
+    run_teardown(m, &r);
     return rc;
 }
 
