@@ -49,8 +49,10 @@
  *  - OPT_SAMPLED_READS: an ME output that feeds only Co-Simulation inputs is read at the
  *    sample instants (before the CS FMUs' inputs are written), not in the continuous
  *    schedule: a CS FMU sees it only then, and reading it at every right-hand side makes the
- *    ME FMU evaluate its model once for the read and again after its other inputs are set
- *    (thesis.admittance_constant: 7.4 plant evaluations per sample before, 4.6 after).
+ *    ME FMU evaluate its model once for the read and again after its other inputs are set.
+ *    It saves those model evaluations, not RHS evaluations: on thesis.admittance_constant
+ *    with the ode23s pair (auto) `.venv/bin/python bench/bench_master.py --stop 20` prints
+ *    7.42 RHS evaluations per sample, and the same with the option off.
  * Tried and left out: not restarting CVODE at a changed sample (its error control then cuts
  * the steps: 8.5 steps per 1 ms sample instead of 4.3 on thesis.admittance_constant), and
  * ARKODE's ESDIRK 3(2) (ARK324L2SA, one-step, so nothing to rebuild after a restart; with the
