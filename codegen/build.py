@@ -2,11 +2,11 @@
 
 For every ``fmus/models/<Model>/manifest.toml`` (or the models named), :func:`build_fmus`
 writes ``<out>/gen/<Model>/model_vars.[hc]``, compiles one shared library per FMI version
-with the system C compiler and zips ``<out>/fmus/fmi2/<Model>.fmu`` and
-``<out>/fmus/fmi3/<Model>.fmu``. A model whose inputs (manifest and its included files, C
-sources and headers, runtime, codegen itself, compiler and flags) are unchanged is not rebuilt:
-the hash of its inputs is stored beside each FMU (``<Model>.fmu.inputs``). ``<out>/fmus/index.json`` lists
-every FMU with its sha256.
+with the system C compiler (:mod:`codegen.cbuild`, profile ``FMU``) and zips
+``<out>/fmus/fmi2/<Model>.fmu`` and ``<out>/fmus/fmi3/<Model>.fmu``. A model whose inputs
+(manifest and its included files, C sources and headers, runtime, codegen itself, compiler and
+flags) are unchanged is not rebuilt: the hash of its inputs is stored beside each FMU
+(``<Model>.fmu.inputs``). ``<out>/fmus/index.json`` lists every FMU with its sha256.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import json
 import logging
 import os
 import shutil
-import subprocess
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterable, Sequence
@@ -28,7 +27,7 @@ from typing import BinaryIO
 
 import fmpy
 
-from codegen import cglue
+from codegen import cbuild, cglue
 from codegen.manifest import Manifest, load_manifest
 from codegen.model_description import (
     FmiVersion,
@@ -43,11 +42,9 @@ log = logging.getLogger(__name__)
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CODEGEN_DIR = Path(__file__).resolve().parent
 
-CFLAGS: tuple[str, ...] = (
-    "-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-contract=off",
-    "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion",
-)
-LDLIBS: tuple[str, ...] = ("-lm",)
+CFLAGS: tuple[str, ...] = cbuild.FMU.library_flags
+"""The flags of every FMU binary (codegen/cbuild.py, profile ``FMU``)."""
+LDLIBS: tuple[str, ...] = cbuild.BASE_LDLIBS
 FMI_HEADERS_DIR = Path(os.path.dirname(fmpy.__file__)) / "c-code"
 
 PLATFORM_DIR: dict[FmiVersion, str] = {"2.0": "linux64", "3.0": "x86_64-linux"}
@@ -91,9 +88,7 @@ class Layout:
                 *sorted(self.controllers_dir.glob("*/manifest.toml"))]
 
 
-def compiler() -> str:
-    """The C compiler: ``$CC`` if set, else the system ``cc``."""
-    return os.environ.get("CC", "cc")
+compiler = cbuild.compiler
 
 
 def find_manifests(models: Sequence[str] | None, layout: Layout = Layout()) -> list[Path]:
@@ -158,56 +153,39 @@ def _headers(dirs: Iterable[Path]) -> list[Path]:
     return out
 
 
-def _compiler_identity(cc: str) -> str:
-    try:
-        run = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
-    except OSError as exc:
-        raise BuildError(f"cannot run the C compiler {cc!r}: {exc}") from exc
-    return run.stdout
+def fmu_library(m: Manifest, version: FmiVersion, gen_dir: Path, layout: Layout,
+                cc: str) -> cbuild.SharedLibrary:
+    """The shared library of an FMU: runtime, generated glue and model sources with the
+    ``FMU`` flags; its key also covers the manifest, its included files and source lists,
+    the FMI version and codegen itself (they make the rest of the FMU)."""
+    return cbuild.SharedLibrary(
+        sources=(*runtime_sources(version, layout), gen_dir / cglue.SOURCE_NAME, *m.sources),
+        profile=cbuild.FMU,
+        include_dirs=tuple(include_dirs(gen_dir, layout, m)),
+        inputs=(m.path, *m.includes, *m.source_lists, *sorted(CODEGEN_DIR.glob("*.py"))),
+        extra=(("version", version.encode()),),
+        what=f"{m.name} (FMI {version})",
+        cc=cc,
+    )
 
 
 def input_hash(m: Manifest, version: FmiVersion, gen_dir: Path, layout: Layout, cc: str) -> str:
     """Hash of everything an FMU is built from."""
-    h = hashlib.sha256()
-
-    def add(label: str, data: bytes) -> None:
-        h.update(f"{label}\0{len(data)}\0".encode())
-        h.update(data)
-
-    add("version", version.encode())
-    add("manifest", m.path.read_bytes())
-    for inc in m.includes:
-        add(f"include {inc}", inc.read_bytes())
-    for lst in m.source_lists:
-        add(f"source list {lst}", lst.read_bytes())
-    add("cc", cc.encode())
-    add("cc --version", _compiler_identity(cc).encode())
-    add("flags", " ".join((*CFLAGS, *LDLIBS)).encode())
-    files = [*runtime_sources(version, layout), *m.sources]
-    dirs = [*include_dirs(gen_dir, layout, m)]
-    files += _headers(dirs)
-    files += sorted(CODEGEN_DIR.glob("*.py"))
-    for path in files:
-        add(str(path), path.read_bytes())
-    return h.hexdigest()
+    return _key(fmu_library(m, version, gen_dir, layout, cc))
 
 
-def _compile(m: Manifest, version: FmiVersion, sources: list[Path], gen_dir: Path,
-             layout: Layout, cc: str, out_so: Path) -> None:
-    cmd = [cc, *CFLAGS]
-    cmd += [f"-I{d}" for d in include_dirs(gen_dir, layout, m)]
-    cmd += [str(s) for s in sources]
-    cmd += ["-o", str(out_so), *LDLIBS]
-    log.debug("%s", " ".join(cmd))
+def _key(lib: cbuild.SharedLibrary) -> str:
     try:
-        run = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    except OSError as exc:
-        raise BuildError(f"cannot run the C compiler {cc!r}: {exc}") from exc
-    if run.returncode != 0:
-        raise BuildError(
-            f"compiling {m.name} (FMI {version}) failed with exit code {run.returncode}:\n"
-            f"$ {' '.join(cmd)}\n{run.stderr}"
-        )
+        return lib.key()
+    except cbuild.CompileError as exc:
+        raise BuildError(str(exc)) from exc
+
+
+def _compile(lib: cbuild.SharedLibrary, out_so: Path) -> None:
+    try:
+        lib.build(out_so)
+    except cbuild.CompileError as exc:
+        raise BuildError(str(exc)) from exc
 
 
 def _source_payload(m: Manifest, sources: list[Path], gen_dir: Path,
@@ -285,20 +263,16 @@ def fmu_path(out: Path, name: str, version: FmiVersion) -> Path:
     return out / "fmus" / VERSION_DIR[version] / f"{name}.fmu"
 
 
-def _stamp_path(fmu: Path) -> Path:
-    return fmu.with_name(fmu.name + ".inputs")
-
-
 def _build_one(m: Manifest, version: FmiVersion, out: Path, layout: Layout, cc: str,
                force: bool) -> Path:
     gen_dir = out / "gen" / m.name
     fmu = fmu_path(out, m.name, version)
-    stamp = _stamp_path(fmu)
-    digest = input_hash(m, version, gen_dir, layout, cc)
-    if not force and fmu.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
+    lib = fmu_library(m, version, gen_dir, layout, cc)
+    digest = _key(lib)
+    if not force and cbuild.up_to_date(fmu, digest):
         log.info("%s (FMI %s): up to date", m.name, version)
         return fmu
-    sources = [*runtime_sources(version, layout), gen_dir / cglue.SOURCE_NAME, *m.sources]
+    sources = list(lib.sources)
     payload = _source_payload(m, sources, gen_dir, layout)
     c_names = [p.name for p in sources]
     if version == "2.0":
@@ -308,7 +282,7 @@ def _build_one(m: Manifest, version: FmiVersion, out: Path, layout: Layout, cc: 
     with tempfile.TemporaryDirectory(prefix=f"exo-{m.name}-") as tmp:
         so = Path(tmp) / f"{m.name}.so"
         log.info("%s (FMI %s): compiling", m.name, version)
-        _compile(m, version, sources, gen_dir, layout, cc, so)
+        _compile(lib, so)
         binary = so.read_bytes()
 
     def write(fh: BinaryIO) -> None:
@@ -325,7 +299,7 @@ def _build_one(m: Manifest, version: FmiVersion, out: Path, layout: Layout, cc: 
                              fmi3_build_description(m, c_names))
 
     _write_atomic(fmu, write)
-    _write_atomic(stamp, lambda fh: fh.write(digest.encode() + b"\n"))
+    cbuild.record_key(fmu, digest)
     log.info("%s (FMI %s): wrote %s", m.name, version, fmu)
     return fmu
 

@@ -5,7 +5,8 @@ The host library compiles exactly the sources the firmware compiles apart from t
 drivers: ``firmware/due/due_protocol.c``, ``due_safety.c``, the control glue and the
 ``firmware/control`` files listed in ``firmware/control/sources.txt``, with
 ``-ffp-contract=off`` so that float arithmetic is evaluated as on the Cortex-M3 (no fused
-multiply-add; docs/architecture.md, contract 3).  The same helper
+multiply-add; docs/architecture.md, contract 3), through the project's one compile helper
+(:mod:`codegen.cbuild`, profile ``FIRMWARE_HOST``).  The same function
 (:func:`build_shared_library`) builds
 firmware/control alone (:func:`build_control_library`): the control-library tests load it through
 tests/control_lib.py, and the stability engine reads the C defaults through it
@@ -15,10 +16,9 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
-import subprocess
 from pathlib import Path
 
+from codegen import cbuild
 from orchestrator.common.paths import BUILD_DIR, REPO_ROOT
 
 DUE_DIR = REPO_ROOT / "firmware" / "due"
@@ -65,46 +65,27 @@ def generated_headers() -> Path:
     return gen
 
 
-# The flags of docs/architecture.md, contract 3, for every host build of the firmware C
-# (-ffp-contract=off: float evaluated as on the Cortex-M3, no fused multiply-add)
-HOST_CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion",
-               "-ffp-contract=off", "-O2"]
+HOST_CFLAGS = list(cbuild.FIRMWARE_HOST.compile_flags)
+"""The flags of docs/architecture.md, contract 3, for every host build of the firmware C
+(codegen/cbuild.py, profile ``FIRMWARE_HOST``; -ffp-contract=off: float evaluated as on the
+Cortex-M3, no fused multiply-add); shared libraries add ``-fPIC -shared``."""
 
-
-def compiler() -> str:
-    """The host C compiler: $CC, else cc, else gcc."""
-    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or "cc"
-
-
-def _digest(paths: list[Path], flags: list[str], header_dirs: list[Path]) -> str:
-    h = hashlib.sha256(" ".join(flags).encode())
-    headers = [hp for d in header_dirs for hp in sorted(d.rglob("*.h"))]
-    for p in [*paths, *headers]:
-        h.update(str(p).encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
+compiler = cbuild.compiler
 
 
 def build_shared_library(sources: list[Path], include_dirs: list[Path], out_dir: Path,
                          stem: str, cc: str | None = None) -> Path:
     """Compile C sources into ``out_dir/<stem>_<content hash>.so`` with :data:`HOST_CFLAGS`
-    (+ -fPIC -shared); cached by the content of the sources, the headers of ``include_dirs``
-    and the flags.  Safe when several processes build at once (per-process temporary file)."""
-    flags = [*HOST_CFLAGS, "-fPIC", "-shared", *(f"-I{d}" for d in include_dirs)]
-    lib = out_dir / f"{stem}_{_digest(list(sources), flags, list(include_dirs))}.so"
-    if lib.is_file():
-        return lib
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = lib.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [cc or compiler(), *flags, "-o", str(tmp), *map(str, sources), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"host build of the firmware C failed:\n{' '.join(cmd)}\n{proc.stderr}")
-    tmp.replace(lib)
-    return lib
+    (+ -fPIC -shared, :meth:`codegen.cbuild.SharedLibrary.cached`); cached by the content of
+    the sources, the headers of ``include_dirs``, the compiler and the flags.  Safe when several
+    processes build at once (per-process temporary file)."""
+    lib = cbuild.SharedLibrary(
+        sources=tuple(sources), profile=cbuild.FIRMWARE_HOST, include_dirs=tuple(include_dirs),
+        what=f"the host build of the firmware C ({stem})", cc=cc or "")
+    return lib.cached(out_dir, stem)
 
 
-def build_host_library(out_dir: Path | None = None, cc: str = "cc") -> Path:
+def build_host_library(out_dir: Path | None = None, cc: str | None = None) -> Path:
     """Compile the portable firmware C (protocol, safety, glue, control) into a shared library
     for ctypes; cached by content."""
     srcs = host_sources()

@@ -11,7 +11,6 @@ No Python runs inside the loop.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import shutil
 import subprocess
@@ -25,6 +24,8 @@ from typing import Any
 import fmpy
 import numpy as np
 
+from codegen import cbuild
+from codegen.cbuild import SharedLibrary
 from orchestrator.common.paths import BUILD_DIR, REPO_ROOT
 from orchestrator.cosim.system import Ref, System
 
@@ -35,8 +36,8 @@ NATIVE_DIR = BUILD_DIR / "native"
 SUNDIALS_DIR = BUILD_DIR / "sundials" / "usr"
 SUNDIALS_LIB = SUNDIALS_DIR / "lib" / "x86_64-linux-gnu" / "libsundials_cvode.a"
 FMI_HEADERS = Path(os.path.dirname(fmpy.__file__)) / "c-code"
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
-          "-Werror")
+CFLAGS = cbuild.NATIVE.library_flags
+"""The flags of the native master (codegen/cbuild.py, profile ``NATIVE``)."""
 
 _TYPE_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
 _MODE_CODE = {"zoh": 0, "linear": 1}
@@ -55,43 +56,31 @@ class MasterError(RuntimeError):
     """The native loop stopped with an error (its message names the FMU and the time)."""
 
 
-def _build_inputs_hash(cc: str) -> str:
-    h = hashlib.sha256()
-    for src in NATIVE_SOURCES:
-        h.update(src.read_bytes())
-    h.update(" ".join(CFLAGS).encode())
-    h.update(str(SUNDIALS_LIB.stat().st_size).encode())
-    h.update(subprocess.run([cc, "--version"], capture_output=True, text=True, check=False).stdout.encode())
-    return h.hexdigest()
+def native_library() -> SharedLibrary:
+    """The native master as a :class:`~codegen.cbuild.SharedLibrary`: profile ``NATIVE``,
+    SUNDIALS CVODE linked statically (its symbols kept out of the export table)."""
+    return SharedLibrary(
+        sources=tuple(p for p in NATIVE_SOURCES if p.suffix == ".c"),
+        profile=cbuild.NATIVE,
+        include_dirs=(SUNDIALS_DIR / "include", FMI_HEADERS),
+        libraries=(str(SUNDIALS_LIB), "-Wl,--exclude-libs,ALL", "-ldl"),
+        headers=tuple(p for p in NATIVE_SOURCES if p.suffix == ".h"),
+        what="the native master",
+    )
 
 
 def build_native(force: bool = False) -> Path:
-    """Compile ``build/native/master.so`` when its sources changed (or ``force``)."""
+    """Compile ``build/native/master.so`` when its inputs changed (or ``force``)."""
     if not SUNDIALS_LIB.is_file():
         script = REPO_ROOT / "tools" / "fetch_sundials.sh"
         proc = subprocess.run(["bash", str(script)], capture_output=True, text=True, check=False)
         if proc.returncode != 0 or not SUNDIALS_LIB.is_file():
             raise MasterError(f"SUNDIALS is missing ({SUNDIALS_LIB}) and {script} failed:\n"
                               f"{proc.stderr}")
-    cc = os.environ.get("CC", "cc")
-    out = NATIVE_DIR / "master.so"
-    stamp = NATIVE_DIR / "master.so.inputs"
-    want = _build_inputs_hash(cc)
-    if not force and out.is_file() and stamp.is_file() and stamp.read_text() == want:
-        return out
-    NATIVE_DIR.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=NATIVE_DIR, prefix=".master.", suffix=".so")
-    os.close(fd)
-    cmd = [cc, *CFLAGS, f"-I{SUNDIALS_DIR / 'include'}", f"-I{FMI_HEADERS}", *(str(p) for p in NATIVE_SOURCES if p.suffix == ".c"),
-           "-o", tmp, str(SUNDIALS_LIB), "-Wl,--exclude-libs,ALL", "-ldl", "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        Path(tmp).unlink(missing_ok=True)
-        raise MasterError(f"compiling the native master failed:\n$ {' '.join(cmd)}\n"
-                          f"{proc.stderr}")
-    os.replace(tmp, out)
-    stamp.write_text(want)
-    return out
+    try:
+        return native_library().stamped(NATIVE_DIR / "master.so", force=force)
+    except cbuild.CompileError as exc:
+        raise MasterError(str(exc)) from exc
 
 
 _LIB: ctypes.CDLL | None = None
