@@ -183,66 +183,122 @@ def simulate(system: System, record: list[Ref] | None = None,
     system's ``[record]`` list) every ``output_interval``. ``options``: the native loop's
     speed options (:data:`OPTIONS`, bits; 0 = the plain path); ``solver``: "cvode" or
     "rosw" instead of the system's :attr:`~orchestrator.cosim.system.System.integrator`."""
+    integrator = _integrator(system, solver)
+    lib = _lib()
+    refs = list(record if record is not None else system.record)
+    run = _NativeRun(lib, system, options, integrator)
+    try:
+        run.add_fmus()
+        slots = run.add_slots()
+        ports, breakpoints = run.add_ports(slots)
+        run.set_schedule(slots, ports)
+        run.set_event_times(breakpoints)
+        run.add_parameter_events()
+        run.add_records(refs)
+        result = run.run(refs)
+    finally:
+        run.free()
+    result.config["solver"] = integrator
+    return result
+
+
+def _integrator(system: System, solver: str | None) -> str:
+    """The integrator that runs: ``solver`` if given, else the system's; checked."""
     integrator = solver or system.integrator
     if integrator not in SOLVER_CODES:
         raise MasterError(f"unknown solver {integrator!r} (one of {', '.join(SOLVER_CODES)})")
-    lib = _lib()
-    refs = list(record if record is not None else system.record)
-    names = list(system.fmus)
-    index = {n: k for k, n in enumerate(names)}
-    tmp = Path(tempfile.mkdtemp(prefix="exo-master-"))
-    m = lib.exo_master_new()
-    lib.exo_master_set_options(m, int(options))
-    lib.exo_master_set_solver(m, SOLVER_CODES[integrator])
-    keep: list[Any] = []
-    try:
-        def check(rc: int, what: str) -> int:
-            if rc < 0:
-                raise MasterError(f"{what}: {lib.exo_master_error(m).decode(errors='replace')}")
-            return rc
+    return integrator
 
-        for name in names:
-            inst = system.fmus[name]
-            unzip = tmp / name
+
+class _NativeRun:
+    """One instance of the native loop (``exo_master_*``) being configured for ``system``:
+    the stages of :func:`simulate`, the FMUs' unpacked copies (a temporary directory) and
+    the arrays the loop reads while it runs."""
+
+    def __init__(self, lib: ctypes.CDLL, system: System, options: int, integrator: str
+                 ) -> None:
+        self.lib = lib
+        self.system = system
+        self.index = {n: k for k, n in enumerate(system.fmus)}
+        self.tmp = Path(tempfile.mkdtemp(prefix="exo-master-"))
+        self.m = lib.exo_master_new()
+        lib.exo_master_set_options(self.m, int(options))
+        lib.exo_master_set_solver(self.m, SOLVER_CODES[integrator])
+        self.keep: list[Any] = []
+
+    def free(self) -> None:
+        self.lib.exo_master_free(self.m)
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def check(self, rc: int, what: str) -> int:
+        """``rc``, or MasterError with the loop's message when it is negative."""
+        if rc < 0:
+            raise MasterError(f"{what}: {self._error()}")
+        return rc
+
+    def _error(self) -> str:
+        return self.lib.exo_master_error(self.m).decode(errors="replace")
+
+    def var(self, ref: Ref) -> tuple[int, int, int]:
+        """(FMU index, type code, value reference) of a variable."""
+        v = self.system.fmus[ref.fmu].variables[ref.var]
+        return self.index[ref.fmu], _TYPE_CODE[v.type], v.vr
+
+    def add_fmus(self) -> None:
+        """Unpack and load every FMU (binary, resources, kind, sizes, period) and set its
+        start values."""
+        lib, m = self.lib, self.m
+        for name, inst in self.system.fmus.items():
+            unzip = self.tmp / name
             _extract_runtime(inst.path, unzip)
             so = _binary(unzip, inst.identifier, inst.fmi_version)
             resources = (unzip / "resources").resolve()
             # FMI 2.0 takes the resources as a file URI, FMI 3.0 as a directory path
             uri = resources.as_uri() if inst.fmi_version == "2" else f"{resources}{os.sep}"
-            k = check(lib.exo_master_add_fmu(
+            k = self.check(lib.exo_master_add_fmu(
                 m, name.encode(), str(so).encode(), inst.identifier.encode(), inst.guid.encode(),
                 uri.encode(), 0 if inst.kind == "ME" else 1, inst.n_states,
                 inst.n_event_indicators, float(inst.period or 0.0)), f"FMU {name}")
-            check(lib.exo_master_set_fmi_version(m, k, int(inst.fmi_version)), f"FMU {name}")
+            self.check(lib.exo_master_set_fmi_version(m, k, int(inst.fmi_version)), f"FMU {name}")
             for pname, value in inst.parameters.items():
                 v = inst.variables[pname]
-                check(lib.exo_master_set_start(m, index[name], _TYPE_CODE[v.type], v.vr,
-                                               float(value)), f"start value {name}.{pname}")
+                self.check(lib.exo_master_set_start(m, self.index[name], _TYPE_CODE[v.type], v.vr,
+                                                    float(value)), f"start value {name}.{pname}")
 
-        def var(ref: Ref) -> tuple[int, int, int]:
-            v = system.fmus[ref.fmu].variables[ref.var]
-            return index[ref.fmu], _TYPE_CODE[v.type], v.vr
-
-        # slots: every connection source
+    def add_slots(self) -> dict[Ref, int]:
+        """A value slot for every connection source (an output that is a state, or an alias
+        of one, is read from the state vector); returns output -> slot."""
         slot: dict[Ref, int] = {}
-        for src, _ in system.connections:
+        for src, _ in self.system.connections:
             if src not in slot:
-                states = system.fmus[src.fmu].states
-                # an output that is a state: the loop reads it from the state vector
-                st = states.index(src.var) if src.var in states else -1
-                if st < 0:   # an alias of a state (same value reference)
-                    vrs = [system.fmus[src.fmu].variables[n].vr for n in states]
-                    vr = system.fmus[src.fmu].variables[src.var].vr
-                    st = vrs.index(vr) if vr in vrs else -1
-                slot[src] = check(lib.exo_master_add_slot(m, *var(src), st), f"slot {src}")
+                slot[src] = self.check(self.lib.exo_master_add_slot(
+                    self.m, *self.var(src), self._state_index(src)), f"slot {src}")
+        return slot
 
-        def table(tb: Any) -> int:
-            t = np.ascontiguousarray(tb.t, dtype=float)
-            v = np.ascontiguousarray(tb.v, dtype=float)
-            keep.extend((t, v))
-            return check(lib.exo_master_add_table(m, _ptr(t), _ptr(v), len(t),
-                                                  _MODE_CODE[tb.mode]), "signal table")
+    def _state_index(self, src: Ref) -> int:
+        """Index of ``src`` in its FMU's state vector (itself or an alias: same value
+        reference), -1 when it is not a state."""
+        inst = self.system.fmus[src.fmu]
+        states = inst.states
+        if src.var in states:
+            return states.index(src.var)
+        vrs = [inst.variables[n].vr for n in states]
+        vr = inst.variables[src.var].vr
+        return vrs.index(vr) if vr in vrs else -1
 
+    def add_table(self, tb: Any) -> int:
+        """Hand a signal or noise table to the loop (kept alive while it runs)."""
+        t = np.ascontiguousarray(tb.t, dtype=float)
+        v = np.ascontiguousarray(tb.v, dtype=float)
+        self.keep.extend((t, v))
+        return self.check(self.lib.exo_master_add_table(self.m, _ptr(t), _ptr(v), len(t),
+                                                        _MODE_CODE[tb.mode]), "signal table")
+
+    def add_ports(self, slot: dict[Ref, int]) -> tuple[dict[Ref, int], list[np.ndarray]]:
+        """An input port for every driven input (its connection's slot, signal table, noise
+        table; discrete inputs marked); returns input -> port and the breakpoints of the
+        signals that drive ME FMUs (time events)."""
+        system, lib, m = self.system, self.lib, self.m
         src_of = {dst: src for src, dst in system.connections}
         sig_of = {ref: tb for ref, tb, _ in system.signals}
         noise_of = {ref: tb for ref, tb, _ in system.noise}
@@ -250,51 +306,61 @@ def simulate(system: System, record: list[Ref] | None = None,
         events: list[np.ndarray] = []
         for ref in sorted(set(src_of) | set(sig_of) | set(noise_of), key=str):
             s = slot[src_of[ref]] if ref in src_of else -1
-            ts = table(sig_of[ref]) if ref in sig_of else -1
-            tn = table(noise_of[ref]) if ref in noise_of else -1
+            ts = self.add_table(sig_of[ref]) if ref in sig_of else -1
+            tn = self.add_table(noise_of[ref]) if ref in noise_of else -1
             if ref in sig_of and system.fmus[ref.fmu].kind == "ME":
                 events.append(sig_of[ref].breakpoints)
-            port[ref] = check(lib.exo_master_add_port(m, *var(ref), s, ts, tn), f"port {ref}")
+            port[ref] = self.check(lib.exo_master_add_port(m, *self.var(ref), s, ts, tn),
+                                   f"port {ref}")
             if system.fmus[ref.fmu].variables[ref.var].variability == "discrete":
-                check(lib.exo_master_set_port_discrete(m, port[ref]), f"port {ref}")
+                self.check(lib.exo_master_set_port_discrete(m, port[ref]), f"port {ref}")
+        return port, events
 
-        ops = [slot[ref] if kind == "get" else -port[ref] - 1 for kind, ref in system.schedule]
+    def set_schedule(self, slot: dict[Ref, int], port: dict[Ref, int]) -> None:
+        """The continuous-phase order of reads (slots) and writes (ports, as -port - 1)."""
+        ops = [slot[ref] if kind == "get" else -port[ref] - 1
+               for kind, ref in self.system.schedule]
         ops_arr = (ctypes.c_int * max(1, len(ops)))(*ops)
-        check(lib.exo_master_set_schedule(m, ops_arr, len(ops)), "schedule")
+        self.check(self.lib.exo_master_set_schedule(self.m, ops_arr, len(ops)), "schedule")
 
-        ev = np.unique(np.concatenate(events)) if events else np.zeros(0)
+    def set_event_times(self, breakpoints: list[np.ndarray]) -> None:
+        """The signal breakpoints strictly inside (start, stop), sorted, each once."""
+        system = self.system
+        ev = np.unique(np.concatenate(breakpoints)) if breakpoints else np.zeros(0)
         ev = np.ascontiguousarray(ev[(ev > system.start) & (ev < system.stop)], dtype=float)
-        keep.append(ev)
-        check(lib.exo_master_set_event_times(m, _ptr(ev), len(ev)), "event times")
+        self.keep.append(ev)
+        self.check(self.lib.exo_master_set_event_times(self.m, _ptr(ev), len(ev)), "event times")
 
-        for when, ref, value in system.events:
-            check(lib.exo_master_add_param_event(m, when, *var(ref), float(value)),
-                  f"event {ref} at t = {when}")
+    def add_parameter_events(self) -> None:
+        """The scheduled parameter changes ([[events]])."""
+        for when, ref, value in self.system.events:
+            self.check(self.lib.exo_master_add_param_event(self.m, when, *self.var(ref),
+                                                           float(value)),
+                       f"event {ref} at t = {when}")
 
+    def add_records(self, refs: list[Ref]) -> None:
+        """The recorded variables, in column order."""
         for ref in refs:
-            check(lib.exo_master_add_record(m, *var(ref)), f"record {ref}")
+            self.check(self.lib.exo_master_add_record(self.m, *self.var(ref)), f"record {ref}")
 
+    def run(self, refs: list[Ref]) -> Result:
+        """Run the loop from start to stop and return the recorded rows."""
+        system = self.system
         span = system.stop - system.start
         rows = int(np.floor(span / system.output_interval + 1e-9)) + 1
         out = np.zeros((rows, max(1, len(refs))))
         stats = np.zeros(len(STAT_NAMES))
         t0 = time.perf_counter()
-        rc = lib.exo_master_run(m, system.start, system.stop, system.output_interval,
-                                system.rtol, system.atol, system.max_step, _ptr(out), rows,
-                                _ptr(stats))
+        rc = self.lib.exo_master_run(self.m, system.start, system.stop, system.output_interval,
+                                     system.rtol, system.atol, system.max_step, _ptr(out), rows,
+                                     _ptr(stats))
         wall = time.perf_counter() - t0
         if rc < 0:
-            raise MasterError(f"system {system.name!r}: "
-                              f"{lib.exo_master_error(m).decode(errors='replace')}")
+            raise MasterError(f"system {system.name!r}: {self._error()}")
         n = int(stats[0])
         tgrid = system.start + np.arange(n) * system.output_interval
         values = {str(r): out[:n, k].copy() for k, r in enumerate(refs)}
-        res = Result(tgrid, values, dict(zip(STAT_NAMES, stats.tolist())), wall)
-        res.config["solver"] = integrator
-        return res
-    finally:
-        lib.exo_master_free(m)
-        shutil.rmtree(tmp, ignore_errors=True)
+        return Result(tgrid, values, dict(zip(STAT_NAMES, stats.tolist())), wall)
 
 
 def run_config(system: System, result: Result | None = None) -> dict[str, Any]:
