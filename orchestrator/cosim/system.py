@@ -370,21 +370,75 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
     problems: list[str] = []
     label = str(source) if source else "system"
     base = source.parent if source else Path.cwd()
+    _check_top_level_keys(raw, problems)
+    run = _read_settings(raw, problems)
+    fmus = _read_fmus(raw, base, problems)
+    _check_parameters(fmus, problems)
+    driven: dict[Ref, str] = {}
+    connections = _read_connections(raw, fmus, driven, problems)
+    signals = _read_signals(raw, fmus, run, base, driven, problems)
+    noise = _read_noise(raw, fmus, run, problems)
+    _check_undriven_inputs(fmus, driven, problems)
+    _check_sample_periods(fmus, problems)
+    record = _read_record(raw, fmus, problems)
+    events = _read_events(raw, fmus, run, problems)
+    sysd = dict(raw.get("system", {}))
+    system = System(
+        name=str(sysd.get("name", source.stem if source else "system")),
+        description=str(sysd.get("description", "")), source=source, start=run.start,
+        stop=run.stop, output_interval=run.output_interval, signal_step=run.signal_step,
+        seed=run.seed, rtol=run.rtol, atol=run.atol, max_step=run.max_step, fmus=fmus,
+        connections=connections, signals=signals, noise=noise, record=record, raw=dict(raw),
+        events=events, solver=run.solver,
+    )
+    if not problems:
+        _set_schedule(system, problems)
+    if problems:
+        raise SystemDescriptionError(label, problems)
+    return system
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """The checked values of the ``[system]`` table (NaN for a missing or bad number)."""
+
+    start: float
+    stop: float
+    output_interval: float
+    signal_step: float
+    seed: int
+    rtol: float
+    atol: float
+    max_step: float
+    solver: str
+
+
+def _check_top_level_keys(raw: Mapping[str, Any], problems: list[str]) -> None:
     for key in sorted(set(raw) - _TOP_KEYS):
         problems.append(f"unknown top-level key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})")
+
+
+def _number(sysd: Mapping[str, Any], key: str, default: float | None,
+            problems: list[str]) -> float:
+    """``[system] key`` as a finite float (``default`` when absent; None: required)."""
+    val = sysd.get(key, default)
+    if val is None:
+        problems.append(f"system: '{key}' is required")
+        return math.nan
+    if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+        problems.append(f"system: '{key}' must be a finite number, got {val!r}")
+        return math.nan
+    return float(val)
+
+
+def _read_settings(raw: Mapping[str, Any], problems: list[str]) -> _Settings:
+    """The ``[system]`` table: known keys, times, steps, tolerances, seed and solver."""
     sysd = dict(raw.get("system", {}))
     for key in sorted(set(sysd) - _SYSTEM_KEYS):
         problems.append(f"system: unknown key {key!r} (allowed: {', '.join(sorted(_SYSTEM_KEYS))})")
 
     def num(key: str, default: float | None) -> float:
-        val = sysd.get(key, default)
-        if val is None:
-            problems.append(f"system: '{key}' is required")
-            return math.nan
-        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
-            problems.append(f"system: '{key}' must be a finite number, got {val!r}")
-            return math.nan
-        return float(val)
+        return _number(sysd, key, default, problems)
 
     start, stop = num("start", 0.0), num("stop", None)
     dt_out, dt_sig = num("output_interval", 1e-3), num("signal_step", 1e-4)
@@ -406,7 +460,14 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
         problems.append(f"system: 'solver' must be one of {', '.join(map(repr, SOLVERS))}, "
                         f"got {solver!r}")
         solver = "auto"
+    return _Settings(start=start, stop=stop, output_interval=dt_out, signal_step=dt_sig,
+                     seed=int(seed), rtol=rtol, atol=atol, max_step=max_step,
+                     solver=str(solver))
 
+
+def _read_fmus(raw: Mapping[str, Any], base: Path, problems: list[str]
+               ) -> dict[str, FmuInstance]:
+    """The ``[fmus.NAME]`` tables, each FMU read and its interface checked."""
     fmus: dict[str, FmuInstance] = {}
     fmu_specs = raw.get("fmus", {})
     if not isinstance(fmu_specs, dict) or not fmu_specs:
@@ -419,8 +480,12 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
         inst = _read_fmu(name, spec, base, problems)
         if inst is not None:
             fmus[name] = inst
+    return fmus
 
-    # parameters and start values
+
+def _check_parameters(fmus: Mapping[str, FmuInstance], problems: list[str]) -> None:
+    """Parameters and start values: the variable exists, may be set, and the value fits its
+    type."""
     for inst in fmus.values():
         for pname, value in inst.parameters.items():
             v = inst.variables.get(pname)
@@ -441,107 +506,159 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
             if (err := _check_value(v, value)) is not None:
                 problems.append(f"{where}: type mismatch: {err}")
 
-    driven: dict[Ref, str] = {}
 
-    def drive(ref: Ref, by: str, where: str) -> None:
-        if ref in driven:
-            problems.append(f"{where}: input {ref} is already driven by {driven[ref]}")
-        else:
-            driven[ref] = by
+def _drive(driven: dict[Ref, str], ref: Ref, by: str, where: str, problems: list[str]) -> None:
+    """Record that ``by`` drives the input ``ref``; an input is driven once."""
+    if ref in driven:
+        problems.append(f"{where}: input {ref} is already driven by {driven[ref]}")
+    else:
+        driven[ref] = by
 
+
+def _read_connections(raw: Mapping[str, Any], fmus: Mapping[str, FmuInstance],
+                      driven: dict[Ref, str], problems: list[str]) -> list[tuple[Ref, Ref]]:
+    """The ``[[connections]]``: each checked, its input marked driven."""
     connections: list[tuple[Ref, Ref]] = []
     for k, c in enumerate(raw.get("connections", [])):
         where = f"connections[{k}]"
-        if not isinstance(c, dict) or set(c) != {"from", "to"}:
-            problems.append(f"{where}: needs exactly 'from' and 'to'")
+        pair = _read_connection(c, fmus, where, problems)
+        if pair is None:
             continue
-        src, dst = _ref(c["from"], fmus, where, problems), _ref(c["to"], fmus, where, problems)
-        if src is None or dst is None:
-            continue
-        (sref, sv), (dref, dv) = src, dst
-        if sv.causality != "output":
-            problems.append(f"{where}: causality mismatch: {sref} is a {sv.causality}, a "
-                            "connection starts at an output")
-            continue
-        if dv.causality != "input":
-            problems.append(f"{where}: causality mismatch: {dref} is a {dv.causality}, a "
-                            "connection ends at an input")
-            continue
-        if sv.type != dv.type:
-            problems.append(f"{where}: type mismatch: {sref} is {sv.type}, {dref} is {dv.type}")
-            continue
-        if (dv.variability == "discrete" and sv.variability == "continuous"
-                and fmus[sref.fmu].kind == "ME" and fmus[dref.fmu].kind == "ME"):
-            problems.append(f"{where}: variability mismatch: continuous output {sref} cannot "
-                            f"drive the discrete input {dref} (it may change only at events)")
-            continue
-        drive(dref, f"connection from {sref}", where)
+        sref, dref = pair
+        _drive(driven, dref, f"connection from {sref}", where, problems)
         connections.append((sref, dref))
+    return connections
 
+
+def _read_connection(c: Any, fmus: Mapping[str, FmuInstance], where: str,
+                     problems: list[str]) -> tuple[Ref, Ref] | None:
+    """One connection: an output to an input of the same type, no continuous output into a
+    discrete ME input; None (and a problem) otherwise."""
+    if not isinstance(c, dict) or set(c) != {"from", "to"}:
+        problems.append(f"{where}: needs exactly 'from' and 'to'")
+        return None
+    src, dst = _ref(c["from"], fmus, where, problems), _ref(c["to"], fmus, where, problems)
+    if src is None or dst is None:
+        return None
+    (sref, sv), (dref, dv) = src, dst
+    if sv.causality != "output":
+        problems.append(f"{where}: causality mismatch: {sref} is a {sv.causality}, a "
+                        "connection starts at an output")
+        return None
+    if dv.causality != "input":
+        problems.append(f"{where}: causality mismatch: {dref} is a {dv.causality}, a "
+                        "connection ends at an input")
+        return None
+    if sv.type != dv.type:
+        problems.append(f"{where}: type mismatch: {sref} is {sv.type}, {dref} is {dv.type}")
+        return None
+    if (dv.variability == "discrete" and sv.variability == "continuous"
+            and fmus[sref.fmu].kind == "ME" and fmus[dref.fmu].kind == "ME"):
+        problems.append(f"{where}: variability mismatch: continuous output {sref} cannot "
+                        f"drive the discrete input {dref} (it may change only at events)")
+        return None
+    return sref, dref
+
+
+def _read_signals(raw: Mapping[str, Any], fmus: Mapping[str, FmuInstance], run: _Settings,
+                  base: Path, driven: dict[Ref, str], problems: list[str]
+                  ) -> list[tuple[Ref, Table, dict[str, Any]]]:
+    """The ``[[signals]]``: each checked and sampled into a table, its input marked driven."""
     signals: list[tuple[Ref, Table, dict[str, Any]]] = []
     for k, s in enumerate(raw.get("signals", [])):
         where = f"signals[{k}]"
-        if not isinstance(s, dict):
-            problems.append(f"{where}: must be a table")
+        read = _read_signal(s, fmus, run, base, where, problems)
+        if read is None:
             continue
-        r = _ref(s.get("to"), fmus, where, problems)
-        if r is None:
-            continue
-        ref, v = r
-        if v.causality != "input":
-            problems.append(f"{where}: causality mismatch: {ref} is a {v.causality}; signals "
-                            "drive inputs (set parameters under [fmus.NAME.parameters])")
-            continue
-        if v.type != "Real" and s.get("type") not in ("constant", "step", "csv"):
-            problems.append(f"{where}: type mismatch: {ref} is {v.type}; only constant, step "
-                            "and csv signals drive non-Real inputs")
-            continue
-        try:
-            table = signal_table(s, start, stop, dt_sig, where, base)
-        except SignalError as exc:
-            problems.append(str(exc))
-            continue
-        if v.variability == "discrete" and table.mode == "linear" and \
-                fmus[ref.fmu].kind == "ME":
-            problems.append(f"{where}: variability mismatch: the discrete input {ref} cannot "
-                            "follow a continuously interpolated signal")
-            continue
-        drive(ref, f"a {s.get('type')} signal", where)
+        ref, table = read
+        _drive(driven, ref, f"a {s.get('type')} signal", where, problems)
         signals.append((ref, table, dict(s)))
+    return signals
 
+
+def _read_signal(s: Any, fmus: Mapping[str, FmuInstance], run: _Settings, base: Path,
+                 where: str, problems: list[str]) -> tuple[Ref, Table] | None:
+    """One signal: it drives an input of a type it can produce, a discrete ME input only
+    piecewise constant; its table over the run, or None (and a problem)."""
+    if not isinstance(s, dict):
+        problems.append(f"{where}: must be a table")
+        return None
+    r = _ref(s.get("to"), fmus, where, problems)
+    if r is None:
+        return None
+    ref, v = r
+    if v.causality != "input":
+        problems.append(f"{where}: causality mismatch: {ref} is a {v.causality}; signals "
+                        "drive inputs (set parameters under [fmus.NAME.parameters])")
+        return None
+    if v.type != "Real" and s.get("type") not in ("constant", "step", "csv"):
+        problems.append(f"{where}: type mismatch: {ref} is {v.type}; only constant, step "
+                        "and csv signals drive non-Real inputs")
+        return None
+    try:
+        table = signal_table(s, run.start, run.stop, run.signal_step, where, base)
+    except SignalError as exc:
+        problems.append(str(exc))
+        return None
+    if v.variability == "discrete" and table.mode == "linear" and \
+            fmus[ref.fmu].kind == "ME":
+        problems.append(f"{where}: variability mismatch: the discrete input {ref} cannot "
+                        "follow a continuously interpolated signal")
+        return None
+    return ref, table
+
+
+def _read_noise(raw: Mapping[str, Any], fmus: Mapping[str, FmuInstance], run: _Settings,
+                problems: list[str]) -> list[tuple[Ref, Table, NoiseSpec]]:
+    """The ``[[noise]]``: each checked and drawn into a table (at most one per input)."""
     noise: list[tuple[Ref, Table, NoiseSpec]] = []
     for k, n in enumerate(raw.get("noise", [])):
-        where = f"noise[{k}]"
-        if not isinstance(n, dict):
-            problems.append(f"{where}: must be a table")
-            continue
-        extra = set(n) - {"to", "variance", "cutoff", "seed", "oversample"}
-        if extra:
-            problems.append(f"{where}: unknown key(s) {', '.join(sorted(extra))}")
-        r = _ref(n.get("to"), fmus, where, problems)
-        if r is None:
-            continue
-        ref, v = r
-        if v.causality != "input" or v.type != "Real":
-            problems.append(f"{where}: noise is added to Real inputs; {ref} is a {v.type} "
-                            f"{v.causality}")
-            continue
-        if v.variability == "discrete" and fmus[ref.fmu].kind == "ME":
-            problems.append(f"{where}: variability mismatch: {ref} is a discrete input")
-            continue
-        if any(r2 == ref for r2, _, _ in noise):
-            problems.append(f"{where}: {ref} already has noise")
-            continue
-        try:
-            spec = NoiseSpec(variance=float(n.get("variance", math.nan)),
-                             cutoff=float(n.get("cutoff", math.nan)),
-                             seed=int(n.get("seed", seed * 1000 + k)),
-                             oversample=float(n.get("oversample", 5.0)))
-            noise.append((ref, band_limited_noise(spec, start, stop), spec))
-        except (SignalError, TypeError, ValueError) as exc:
-            problems.append(f"{where}: {exc}")
+        entry = _read_noise_entry(k, n, fmus, run, noise, problems)
+        if entry is not None:
+            noise.append(entry)
+    return noise
 
-    # unconnected inputs need a start value
+
+def _read_noise_entry(k: int, n: Any, fmus: Mapping[str, FmuInstance], run: _Settings,
+                      noise: list[tuple[Ref, Table, NoiseSpec]], problems: list[str]
+                      ) -> tuple[Ref, Table, NoiseSpec] | None:
+    """One noise entry: added to a continuous (or CS) Real input without noise yet; its seed
+    defaults to ``1000 seed + k``. None (and a problem) otherwise."""
+    where = f"noise[{k}]"
+    if not isinstance(n, dict):
+        problems.append(f"{where}: must be a table")
+        return None
+    extra = set(n) - {"to", "variance", "cutoff", "seed", "oversample"}
+    if extra:
+        problems.append(f"{where}: unknown key(s) {', '.join(sorted(extra))}")
+    r = _ref(n.get("to"), fmus, where, problems)
+    if r is None:
+        return None
+    ref, v = r
+    if v.causality != "input" or v.type != "Real":
+        problems.append(f"{where}: noise is added to Real inputs; {ref} is a {v.type} "
+                        f"{v.causality}")
+        return None
+    if v.variability == "discrete" and fmus[ref.fmu].kind == "ME":
+        problems.append(f"{where}: variability mismatch: {ref} is a discrete input")
+        return None
+    if any(r2 == ref for r2, _, _ in noise):
+        problems.append(f"{where}: {ref} already has noise")
+        return None
+    try:
+        spec = NoiseSpec(variance=float(n.get("variance", math.nan)),
+                         cutoff=float(n.get("cutoff", math.nan)),
+                         seed=int(n.get("seed", run.seed * 1000 + k)),
+                         oversample=float(n.get("oversample", 5.0)))
+        return ref, band_limited_noise(spec, run.start, run.stop), spec
+    except (SignalError, TypeError, ValueError) as exc:
+        problems.append(f"{where}: {exc}")
+        return None
+
+
+def _check_undriven_inputs(fmus: Mapping[str, FmuInstance], driven: Mapping[Ref, str],
+                           problems: list[str]) -> None:
+    """Inputs neither connected, driven by a signal nor set need a start value."""
     for inst in fmus.values():
         for iname in inst.inputs():
             ref = Ref(inst.name, iname)
@@ -552,24 +669,32 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
                                 f"(connect it, drive it with a signal or set it under "
                                 f"[fmus.{inst.name}.parameters])")
 
-    # sample periods
+
+def _check_sample_periods(fmus: Mapping[str, FmuInstance], problems: list[str]) -> None:
+    """CS periods are integer multiples of the shortest one, and fixed-step FMUs run at
+    their own step."""
     periods = sorted((inst.period, inst.name) for inst in fmus.values()
                      if inst.kind == "CS" and inst.period)
-    if periods:
-        base_p, base_name = periods[0]
-        for p, name in periods[1:]:
-            ratio = p / base_p
-            if abs(ratio - round(ratio)) > 1e-9 * ratio:
-                problems.append(f"incompatible sample periods: {name} ({p} s) is not an "
-                                f"integer multiple of {base_name} ({base_p} s)")
-        for p, name in periods:
-            inst = fmus[name]
-            if not inst.variable_step and inst.default_step and \
-                    abs(p - inst.default_step) > 1e-12 * p:
-                problems.append(f"incompatible sample periods: {name} runs at a fixed "
-                                f"step of {inst.default_step} s (its DefaultExperiment), "
-                                f"the system asks for {p} s")
+    if not periods:
+        return
+    base_p, base_name = periods[0]
+    for p, name in periods[1:]:
+        ratio = p / base_p
+        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+            problems.append(f"incompatible sample periods: {name} ({p} s) is not an "
+                            f"integer multiple of {base_name} ({base_p} s)")
+    for p, name in periods:
+        inst = fmus[name]
+        if not inst.variable_step and inst.default_step and \
+                abs(p - inst.default_step) > 1e-12 * p:
+            problems.append(f"incompatible sample periods: {name} runs at a fixed "
+                            f"step of {inst.default_step} s (its DefaultExperiment), "
+                            f"the system asks for {p} s")
 
+
+def _read_record(raw: Mapping[str, Any], fmus: Mapping[str, FmuInstance],
+                 problems: list[str]) -> list[Ref]:
+    """``[record] variables``: the variables to record, each FMU.VARIABLE."""
     record: list[Ref] = []
     rec = raw.get("record", {})
     names = rec.get("variables", []) if isinstance(rec, dict) else None
@@ -580,68 +705,75 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
         r = _ref(text, fmus, f"record.variables[{k}]", problems)
         if r is not None:
             record.append(r[0])
+    return record
 
+
+def _read_events(raw: Mapping[str, Any], fmus: Mapping[str, FmuInstance], run: _Settings,
+                 problems: list[str]) -> list[tuple[float, Ref, Any]]:
+    """The ``[[events]]`` (scheduled parameter changes), checked and sorted by time."""
     events: list[tuple[float, Ref, Any]] = []
     ev_specs = raw.get("events", [])
     if not isinstance(ev_specs, list):
         problems.append("events: must be an array of tables ([[events]])")
         ev_specs = []
     for k, e in enumerate(ev_specs):
-        where = f"events[{k}]"
-        if not isinstance(e, dict):
-            problems.append(f"{where}: must be a table with time, set, value")
-            continue
-        for key in sorted(set(e) - _EVENT_KEYS):
-            problems.append(f"{where}: unknown key {key!r} (allowed: time, set, value)")
-        missing = sorted(_EVENT_KEYS - set(e))
-        if missing:
-            problems.append(f"{where}: missing {', '.join(missing)} (a parameter change "
-                            "needs time = T, set = \"FMU.PARAMETER\", value = V)")
-            continue
-        when = e["time"]
-        if isinstance(when, bool) or not isinstance(when, (int, float)) or \
-                not math.isfinite(when):
-            problems.append(f"{where}: 'time' must be a finite number, got {when!r}")
-            continue
-        if not start < when < stop:
-            problems.append(f"{where}: time {when} is outside the run (start {start} < time "
-                            f"< stop {stop}; at the start set the parameter's value "
-                            "instead)")
-            continue
-        r = _ref(e["set"], fmus, where, problems)
-        if r is None:
-            continue
-        ref, v = r
-        if v.causality != "parameter":
-            problems.append(f"{where}: causality mismatch: {ref} is a {v.causality}; "
-                            "scheduled changes set parameters (drive inputs with [[signals]])")
-            continue
-        if v.variability != "tunable":
-            problems.append(f"{where}: {ref} is not tunable (variability {v.variability!r}): "
-                            "FMI 2.0 allows changing only tunable parameters after "
-                            "initialisation")
-            continue
-        if (err := _check_value(v, e["value"])) is not None:
-            problems.append(f"{where}: type mismatch: {err}")
-            continue
-        events.append((float(when), ref, e["value"]))
+        event = _read_event(e, fmus, run, f"events[{k}]", problems)
+        if event is not None:
+            events.append(event)
     events.sort(key=lambda ev: ev[0])
+    return events
 
-    system = System(
-        name=str(sysd.get("name", source.stem if source else "system")),
-        description=str(sysd.get("description", "")), source=source, start=start, stop=stop,
-        output_interval=dt_out, signal_step=dt_sig, seed=int(seed), rtol=rtol, atol=atol,
-        max_step=max_step, fmus=fmus, connections=connections, signals=signals, noise=noise,
-        record=record, raw=dict(raw), events=events, solver=str(solver),
-    )
-    if not problems:
-        try:
-            system.schedule = continuous_schedule(system)
-        except AlgebraicLoopError as exc:
-            problems.append(str(exc))
-    if problems:
-        raise SystemDescriptionError(label, problems)
-    return system
+
+def _read_event(e: Any, fmus: Mapping[str, FmuInstance], run: _Settings, where: str,
+                problems: list[str]) -> tuple[float, Ref, Any] | None:
+    """One parameter change: time, set, value; a time inside the run, a tunable parameter
+    and a value of its type. None (and a problem) otherwise."""
+    if not isinstance(e, dict):
+        problems.append(f"{where}: must be a table with time, set, value")
+        return None
+    for key in sorted(set(e) - _EVENT_KEYS):
+        problems.append(f"{where}: unknown key {key!r} (allowed: time, set, value)")
+    missing = sorted(_EVENT_KEYS - set(e))
+    if missing:
+        problems.append(f"{where}: missing {', '.join(missing)} (a parameter change "
+                        "needs time = T, set = \"FMU.PARAMETER\", value = V)")
+        return None
+    when = e["time"]
+    if isinstance(when, bool) or not isinstance(when, (int, float)) or \
+            not math.isfinite(when):
+        problems.append(f"{where}: 'time' must be a finite number, got {when!r}")
+        return None
+    start, stop = run.start, run.stop
+    if not start < when < stop:
+        problems.append(f"{where}: time {when} is outside the run (start {start} < time "
+                        f"< stop {stop}; at the start set the parameter's value "
+                        "instead)")
+        return None
+    r = _ref(e["set"], fmus, where, problems)
+    if r is None:
+        return None
+    ref, v = r
+    if v.causality != "parameter":
+        problems.append(f"{where}: causality mismatch: {ref} is a {v.causality}; "
+                        "scheduled changes set parameters (drive inputs with [[signals]])")
+        return None
+    if v.variability != "tunable":
+        problems.append(f"{where}: {ref} is not tunable (variability {v.variability!r}): "
+                        "FMI 2.0 allows changing only tunable parameters after "
+                        "initialisation")
+        return None
+    if (err := _check_value(v, e["value"])) is not None:
+        problems.append(f"{where}: type mismatch: {err}")
+        return None
+    return float(when), ref, e["value"]
+
+
+def _set_schedule(system: System, problems: list[str]) -> None:
+    """The continuous-phase order of the ME reads and writes, or the algebraic loop."""
+    try:
+        system.schedule = continuous_schedule(system)
+    except AlgebraicLoopError as exc:
+        problems.append(str(exc))
 
 
 class AlgebraicLoopError(ValueError):
