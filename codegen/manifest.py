@@ -329,19 +329,35 @@ class _Draft:
 
 
 def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
-    where = f"#{pos + 1}"
     if not isinstance(raw, dict):
-        chk.var(where, "each [[variables]] entry must be a table")
+        chk.var(f"#{pos + 1}", "each [[variables]] entry must be a table")
         return None
     table = cast(dict[str, object], raw)
     name = table.get("name")
-    if isinstance(name, str):
-        where = name
+    where = name if isinstance(name, str) else f"#{pos + 1}"
+    draft = _draft_of(chk, where, table)
+    if draft is None:
+        return None
+    _check_variability(chk, where, draft)
+    _check_unit(chk, where, table, draft)
+    _check_values(chk, where, table, draft)
+    _check_start_given(chk, where, table, draft)
+    _check_roles(chk, where, draft)
+    _check_dependencies_on_outputs(chk, where, draft)
+    _check_nominal(chk, where, table, draft)
+    return draft
+
+
+def _draft_of(chk: _Checker, where: str, table: dict[str, object]) -> _Draft | None:
+    """The keys each variable declares on its own (known keys, name, type, causality,
+    variability, description, flags, derivative_of, dependencies); None when any of them is
+    wrong (the rules that combine them would only repeat the problem)."""
     n_before = len(chk.problems)
     for key in sorted(set(table) - _VARIABLE_KEYS):
         chk.var(where, f"unknown key {key!r} (allowed: {', '.join(sorted(_VARIABLE_KEYS))})")
 
     # names are unique C identifiers, not C keywords, not `time`
+    name = table.get("name")
     if not isinstance(name, str):
         chk.var(where, "'name' is required and must be a string")
     elif (problem := _identifier_problem(name)) is not None:
@@ -373,20 +389,27 @@ def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
     if len(chk.problems) > n_before:
         return None
     assert isinstance(name, str) and description is not None
-    t = cast(VarType, vtype)
-    c = cast(Causality, causality)
-    v = cast(Variability, variability)
+    return _Draft(name, cast(VarType, vtype), cast(Causality, causality),
+                  cast(Variability, variability), description, None, None, None, None, state,
+                  cast(str | None, derivative_of), event_indicator, dependencies, chk.file)
 
-    if v not in LEGAL_VARIABILITY[c]:
-        chk.var(where, f"causality '{c}' cannot have variability '{v}' (allowed: "
-                       f"{', '.join(LEGAL_VARIABILITY[c])})")
 
-    # Integer and Boolean variables have no unit and are not continuous
+def _check_variability(chk: _Checker, where: str, d: _Draft) -> None:
+    """The causality allows the variability (FMI)."""
+    if d.variability not in LEGAL_VARIABILITY[d.causality]:
+        chk.var(where, f"causality '{d.causality}' cannot have variability '{d.variability}' "
+                       f"(allowed: {', '.join(LEGAL_VARIABILITY[d.causality])})")
+
+
+def _check_unit(chk: _Checker, where: str, table: dict[str, object], d: _Draft) -> None:
+    """A Real has a known unit; Integer and Boolean variables have no unit and are not
+    continuous. Sets ``d.unit``."""
     unit = table.get("unit")
+    t = d.type
     if t != "Real":
         if unit is not None:
             chk.var(where, f"an {t} variable has no unit")
-        if v == "continuous":
+        if d.variability == "continuous":
             chk.var(where, f"an {t} variable cannot be continuous")
         unit = None
     elif unit is None:
@@ -396,8 +419,13 @@ def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
         unit = None
     elif not units.is_known(unit):
         chk.var(where, f"unknown unit {unit!r}; add it to codegen/units.py if it is right")
+    d.unit = cast(str | None, unit)
 
-    # values
+
+def _check_values(chk: _Checker, where: str, table: dict[str, object], d: _Draft) -> None:
+    """start, min and max fit the type, min <= max, min <= start <= max. Sets ``d.start``,
+    ``d.min``, ``d.max``."""
+    t = d.type
     start = None if "start" not in table else _value(chk, where, "start", table["start"], t)
     vmin: float | int | None = None
     vmax: float | int | None = None
@@ -419,54 +447,65 @@ def _check_variable(chk: _Checker, pos: int, raw: object) -> _Draft | None:
             chk.var(where, f"start = {start} lies below min = {vmin}")
         if vmax is not None and start > vmax:
             chk.var(where, f"start = {start} lies above max = {vmax}")
+    d.start, d.min, d.max = start, vmin, vmax
 
-    # parameters, inputs, states (and constants) have a start; calculatedParameters do not
+
+def _check_start_given(chk: _Checker, where: str, table: dict[str, object], d: _Draft) -> None:
+    """Parameters, inputs, states (and constants) have a start; calculatedParameters do not."""
+    c = d.causality
     if "start" not in table:
         if c in ("parameter", "input"):
             chk.var(where, f"a{'n' if c == 'input' else ''} {c} needs a 'start'")
-        elif state:
+        elif d.state:
             chk.var(where, "a state needs a 'start'")
-        elif v == "constant":
+        elif d.variability == "constant":
             chk.var(where, "a constant needs a 'start'")
     elif c == "calculatedParameter":
         chk.var(where, "a calculatedParameter has no 'start' (it is computed in "
                        "model_initialize)")
 
+
+def _check_roles(chk: _Checker, where: str, d: _Draft) -> None:
+    """States, derivatives and event indicators are continuous Reals of the right
+    causality."""
+    continuous_real = d.type == "Real" and d.variability == "continuous"
     # a state is a continuous Real, local or output
-    if state:
-        if t != "Real" or v != "continuous" or c not in ("local", "output"):
+    if d.state:
+        if not continuous_real or d.causality not in ("local", "output"):
             chk.var(where, "a state must be a continuous Real with causality 'local' or "
                            "'output'")
-        if derivative_of is not None:
+        if d.derivative_of is not None:
             chk.var(where, "a state cannot also be 'derivative_of' another state (declare a "
                            "separate local derivative variable)")
     # a derivative_of variable is a continuous Real local
-    if derivative_of is not None and (t != "Real" or v != "continuous" or c != "local"):
+    if d.derivative_of is not None and (not continuous_real or d.causality != "local"):
         chk.var(where, "a 'derivative_of' variable must be a continuous Real with causality "
                        "'local'")
     # an event indicator is a continuous local Real
-    if event_indicator and (t != "Real" or v != "continuous" or c != "local"):
+    if d.event_indicator and (not continuous_real or d.causality != "local"):
         chk.var(where, "an event_indicator must be a continuous Real with causality 'local'")
 
-    if dependencies is not None and c != "output":
+
+def _check_dependencies_on_outputs(chk: _Checker, where: str, d: _Draft) -> None:
+    """Only outputs declare ``dependencies`` (dropped elsewhere)."""
+    if d.dependencies is not None and d.causality != "output":
         chk.var(where, "'dependencies' is declared on outputs only (the inputs and states an "
                        "output depends on directly)")
-        dependencies = None
+        d.dependencies = None
 
-    nominal: float | None = None
-    if "nominal" in table:
-        raw_nom = table["nominal"]
-        if t != "Real":
-            chk.var(where, "only a Real has a 'nominal'")
-        elif isinstance(raw_nom, bool) or not isinstance(raw_nom, (int, float)) or \
-                not (math.isfinite(raw_nom) and raw_nom > 0):
-            chk.var(where, f"'nominal' must be a finite number > 0, got {raw_nom!r}")
-        else:
-            nominal = float(raw_nom)
 
-    return _Draft(name, t, c, v, description, cast(str | None, unit), start, vmin, vmax,
-                  state, cast(str | None, derivative_of), event_indicator, dependencies,
-                  chk.file, nominal)
+def _check_nominal(chk: _Checker, where: str, table: dict[str, object], d: _Draft) -> None:
+    """A ``nominal`` belongs to a Real and is a finite number > 0. Sets ``d.nominal``."""
+    if "nominal" not in table:
+        return
+    raw_nom = table["nominal"]
+    if d.type != "Real":
+        chk.var(where, "only a Real has a 'nominal'")
+    elif isinstance(raw_nom, bool) or not isinstance(raw_nom, (int, float)) or \
+            not (math.isfinite(raw_nom) and raw_nom > 0):
+        chk.var(where, f"'nominal' must be a finite number > 0, got {raw_nom!r}")
+    else:
+        d.nominal = float(raw_nom)
 
 
 def _dependencies(chk: _Checker, where: str, raw: object) -> tuple[str, ...] | None:
