@@ -248,16 +248,35 @@ def export_ssp(source: str | Path | System, out: str | Path | None = None,
     ``build/ssp/<system>.ssp``. Returns what was exported and what could not be."""
     if out is not None and Path(out).suffix != ".ssp":
         raise SspExportError(f"{out}: an SSP archive's name ends in .ssp")
+    system = _system_of(source, overrides, run)
+    path = Path(out) if out is not None else BUILD_DIR / "ssp" / f"{system.name}.ssp"
+    result = SspExport(path=path, system=system)
+    values = _sort_out_unexportable(system, result)
+    _warn_unexported(result)
+    root, sys_el = _document(system)
+    resources = _resource_names(system.fmus)
+    used_units, ssv_files = _components(sys_el, system, values, resources, parameter_files)
+    _connections(sys_el, system)
+    _unexported_annotation(sys_el, result)
+    _unit_definitions(root, system, used_units)
+    _default_experiment(root, system)
+    _write_archive(path, root, system, resources, ssv_files)
+    return result
+
+
+def _system_of(source: str | Path | System, overrides: Sequence[str], run: str | None
+               ) -> System:
+    """The system to export: ``source`` itself when loaded, else loaded from its file."""
     if isinstance(source, System):
         if overrides or run is not None:
             raise SspExportError("overrides and run apply to files; the System is already loaded")
-        system = source
-    else:
-        system = load_exportable(source, overrides, run)
-    path = Path(out) if out is not None else BUILD_DIR / "ssp" / f"{system.name}.ssp"
-    result = SspExport(path=path, system=system)
+        return source
+    return load_exportable(source, overrides, run)
 
-    # ---- what SSP cannot carry; constant signals become start values
+
+def _sort_out_unexportable(system: System, result: SspExport) -> dict[str, dict[str, Any]]:
+    """Each FMU's values to bind: its parameters, plus the start values that signals constant
+    over the run become; records in ``result`` the inputs, noise and events SSP cannot carry."""
     values = {name: dict(inst.parameters) for name, inst in system.fmus.items()}
     for ref, table, spec in system.signals:
         inst = system.fmus[ref.fmu]
@@ -275,6 +294,11 @@ def export_ssp(source: str | Path | System, out: str | Path | None = None,
             result.unconnected.append(Unexported(ref, f"{kind} signal", _start_of(inst, ref.var)))
     result.dropped_noise = [ref for ref, _, _ in system.noise]
     result.dropped_events = list(system.events)
+    return values
+
+
+def _warn_unexported(result: SspExport) -> None:
+    """One warning per unconnected input, dropped noise and dropped event of ``result``."""
     for u in result.unconnected:
         result.warnings.append(
             f"{u.ref}: driven by a {u.driver} in the system; SSP 1.0 has no signal "
@@ -285,7 +309,9 @@ def export_ssp(source: str | Path | System, out: str | Path | None = None,
         result.warnings.append(f"{ref}: the scheduled change to {value!r} at t = {when} s "
                                "([[events]]) has no SSP equivalent and is dropped")
 
-    # ---- the document
+
+def _document(system: System) -> tuple[ET.Element, ET.Element]:
+    """The SystemStructureDescription root and its (still empty) System element."""
     root = ET.Element(_q("ssd", "SystemStructureDescription"), {
         "version": "1.0", "name": system.name,
         "generationTool": "exo-toolchain (orchestrator/interop/ssp.py)",
@@ -295,81 +321,122 @@ def export_ssp(source: str | Path | System, out: str | Path | None = None,
     sys_attrs = {"name": system.name}
     if system.description:
         sys_attrs["description"] = system.description
-    sys_el = ET.SubElement(root, _q("ssd", "System"), sys_attrs)
+    return root, ET.SubElement(root, _q("ssd", "System"), sys_attrs)
+
+
+def _components(sys_el: ET.Element, system: System, values: dict[str, dict[str, Any]],
+                resources: dict[str, str], parameter_files: bool
+                ) -> tuple[set[str], dict[str, bytes]]:
+    """The System's Elements: one Component per FMU instance with its connectors, parameter
+    binding and step-size hint. Returns the units used and the .ssv files (with
+    ``parameter_files``; archive name -> content)."""
     elements = ET.SubElement(sys_el, _q("ssd", "Elements"))
-    resources = _resource_names(system.fmus)
-    ssv_files: dict[str, bytes] = {}
     used_units: set[str] = set()
+    ssv_files: dict[str, bytes] = {}
     for name, inst in system.fmus.items():
         comp = ET.SubElement(elements, _q("ssd", "Component"), {
             "name": name, "type": FMU_MIME, "source": resources[name],
             "implementation": "ModelExchange" if inst.kind == "ME" else "CoSimulation"})
         units = _var_units(inst)
-        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
-        for vname, var in inst.variables.items():
-            if var.causality not in CONNECTOR_KINDS:
-                continue
-            c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname,
-                                                             "kind": var.causality})
-            attrs = {}
-            if var.type == "Real" and vname in units:
-                attrs["unit"] = units[vname]
-                used_units.add(units[vname])
-            ET.SubElement(c, _q("ssc", var.type), attrs)
+        used_units |= _connectors(comp, inst, units)
         if values[name]:
             pset = _parameter_set(inst, values[name], units)
             used_units |= {units[n] for n in values[name]
                            if inst.variables[n].type == "Real" and n in units}
-            bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
-            if parameter_files:
-                res = f"resources/{name}.ssv"
-                ET.SubElement(bindings, _q("ssd", "ParameterBinding"), {"source": res})
-                ssv_files[res] = ET.tostring(pset, encoding="utf-8", xml_declaration=True)
-            else:
-                binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
-                ET.SubElement(binding, _q("ssd", "ParameterValues")).append(pset)
+            ssv_source = f"resources/{name}.ssv" if parameter_files else None
+            ssv = _parameter_binding(comp, pset, ssv_source)
+            if ssv_source is not None and ssv is not None:
+                ssv_files[ssv_source] = ssv
         if inst.kind == "CS" and inst.period:
             ann = _annotation(comp, OSP_ANNOTATION)
             ET.SubElement(ann, _q("osp", "StepSizeHint"), {"value": repr(inst.period)})
+    return used_units, ssv_files
 
-    if system.connections:
-        cons = ET.SubElement(sys_el, _q("ssd", "Connections"))
-        for src, dst in system.connections:
-            ET.SubElement(cons, _q("ssd", "Connection"), {
-                "startElement": src.fmu, "startConnector": src.var,
-                "endElement": dst.fmu, "endConnector": dst.var})
-    if result.unconnected or result.dropped_noise or result.dropped_events:
-        # an ssc:Annotation holds one element: everything under exo:Unexported
-        ann = ET.SubElement(_annotation(sys_el, EXO_UNEXPORTED_ANNOTATION),
-                            _q("exo", "Unexported"))
-        for u in result.unconnected:
-            attrs = {"name": str(u.ref), "drivenBy": u.driver}
-            if u.start is not None:
-                attrs["startValue"] = str(u.start)
-            ET.SubElement(ann, _q("exo", "UnconnectedInput"), attrs)
-        for ref in result.dropped_noise:
-            ET.SubElement(ann, _q("exo", "DroppedNoise"), {"name": str(ref)})
-        for when, ref, value in result.dropped_events:
-            ET.SubElement(ann, _q("exo", "DroppedParameterChange"),
-                          {"name": str(ref), "time": repr(when), "value": str(value)})
 
+def _connectors(comp: ET.Element, inst: FmuInstance, units: dict[str, str]) -> set[str]:
+    """A Connector per input, output, parameter and calculated parameter of the FMU (kind,
+    type, unit); the units they use."""
+    used_units: set[str] = set()
+    conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+    for vname, var in inst.variables.items():
+        if var.causality not in CONNECTOR_KINDS:
+            continue
+        c = ET.SubElement(conns, _q("ssd", "Connector"), {"name": vname,
+                                                         "kind": var.causality})
+        attrs = {}
+        if var.type == "Real" and vname in units:
+            attrs["unit"] = units[vname]
+            used_units.add(units[vname])
+        ET.SubElement(c, _q("ssc", var.type), attrs)
+    return used_units
+
+
+def _parameter_binding(comp: ET.Element, pset: ET.Element, ssv_source: str | None
+                       ) -> bytes | None:
+    """Bind ``pset`` to the component: inline, or referring to ``ssv_source`` (then the
+    .ssv file's content is returned)."""
+    bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
+    if ssv_source is not None:
+        ET.SubElement(bindings, _q("ssd", "ParameterBinding"), {"source": ssv_source})
+        return ET.tostring(pset, encoding="utf-8", xml_declaration=True)
+    binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
+    ET.SubElement(binding, _q("ssd", "ParameterValues")).append(pset)
+    return None
+
+
+def _connections(sys_el: ET.Element, system: System) -> None:
+    """One Connection per ``[[connections]]`` entry (none: no Connections element)."""
+    if not system.connections:
+        return
+    cons = ET.SubElement(sys_el, _q("ssd", "Connections"))
+    for src, dst in system.connections:
+        ET.SubElement(cons, _q("ssd", "Connection"), {
+            "startElement": src.fmu, "startConnector": src.var,
+            "endElement": dst.fmu, "endConnector": dst.var})
+
+
+def _unexported_annotation(sys_el: ET.Element, result: SspExport) -> None:
+    """The System's org.exo-toolchain.unexported annotation: what SSP 1.0 could not carry."""
+    if not (result.unconnected or result.dropped_noise or result.dropped_events):
+        return
+    # an ssc:Annotation holds one element: everything under exo:Unexported
+    ann = ET.SubElement(_annotation(sys_el, EXO_UNEXPORTED_ANNOTATION), _q("exo", "Unexported"))
+    for u in result.unconnected:
+        attrs = {"name": str(u.ref), "drivenBy": u.driver}
+        if u.start is not None:
+            attrs["startValue"] = str(u.start)
+        ET.SubElement(ann, _q("exo", "UnconnectedInput"), attrs)
+    for ref in result.dropped_noise:
+        ET.SubElement(ann, _q("exo", "DroppedNoise"), {"name": str(ref)})
+    for when, ref, value in result.dropped_events:
+        ET.SubElement(ann, _q("exo", "DroppedParameterChange"),
+                      {"name": str(ref), "time": repr(when), "value": str(value)})
+
+
+def _unit_definitions(root: ET.Element, system: System, used_units: set[str]) -> None:
+    """ssd:Units: each used unit with its base unit from the FMUs' own unit definitions."""
     all_units = _units(system.fmus)
-    if used_units:
-        units_el = ET.SubElement(root, _q("ssd", "Units"))
-        for uname in sorted(used_units):
-            u = ET.SubElement(units_el, _q("ssc", "Unit"), {"name": uname})
-            bu = all_units.get(uname)
-            attrs: dict[str, str] = {}
-            if bu is not None:
-                for key in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
-                    if getattr(bu, key):
-                        attrs[key] = str(int(getattr(bu, key)))
-                if bu.factor != 1.0:
-                    attrs["factor"] = repr(float(bu.factor))
-                if bu.offset != 0.0:
-                    attrs["offset"] = repr(float(bu.offset))
-            ET.SubElement(u, _q("ssc", "BaseUnit"), attrs)
+    if not used_units:
+        return
+    units_el = ET.SubElement(root, _q("ssd", "Units"))
+    for uname in sorted(used_units):
+        u = ET.SubElement(units_el, _q("ssc", "Unit"), {"name": uname})
+        bu = all_units.get(uname)
+        attrs: dict[str, str] = {}
+        if bu is not None:
+            for key in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+                if getattr(bu, key):
+                    attrs[key] = str(int(getattr(bu, key)))
+            if bu.factor != 1.0:
+                attrs["factor"] = repr(float(bu.factor))
+            if bu.offset != 0.0:
+                attrs["offset"] = repr(float(bu.offset))
+        ET.SubElement(u, _q("ssc", "BaseUnit"), attrs)
 
+
+def _default_experiment(root: ET.Element, system: System) -> None:
+    """DefaultExperiment (start, stop) with the libcosim step annotation and our master's
+    settings."""
     exp = ET.SubElement(root, _q("ssd", "DefaultExperiment"),
                         {"startTime": repr(system.start), "stopTime": repr(system.stop)})
     ann = _annotation(exp, OSP_ANNOTATION)
@@ -380,7 +447,11 @@ def export_ssp(source: str | Path | System, out: str | Path | None = None,
                 "absoluteTolerance": system.atol, "maximumStepSize": system.max_step}
     ET.SubElement(ann, _q("exo", "Master"), {k: repr(float(v)) for k, v in settings.items()})
 
-    # ---- the archive
+
+def _write_archive(path: Path, root: ET.Element, system: System, resources: dict[str, str],
+                   ssv_files: dict[str, bytes]) -> None:
+    """The .ssp zip: the .ssd, every FMU file once and the .ssv files; written to a temporary
+    file and moved into place."""
     ET.indent(root)
     ssd = ET.tostring(root, encoding="utf-8", xml_declaration=True)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -393,5 +464,3 @@ def export_ssp(source: str | Path | System, out: str | Path | None = None,
         for res_name, data in ssv_files.items():
             zf.writestr(res_name, data)
     tmp.replace(path)
-    return result
-
