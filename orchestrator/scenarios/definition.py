@@ -341,8 +341,29 @@ def load_scenario(name: str | Path, overrides: Sequence[str] = (),
 
 def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
                    overrides: Sequence[str] = ()) -> Scenario:
+    """A scenario from its parsed file ``raw`` (``path``: the file, for messages and the
+    system's relative paths), checked part by part; every problem found is raised together
+    in one :class:`ScenarioError`."""
     problems: list[str] = []
     label = str(path) if path else "scenario"
+    header = _checked_header(raw, label, problems)
+    system_raw = {k: v for k, v in raw.items() if k not in SCENARIO_KEYS}
+    runs = _checked_runs(raw.get("runs", []), problems)
+    names = _recorded_names(system_raw, runs, path, overrides, problems)
+    derived = _checked_derived(raw.get("derived", []), names, problems)
+    metrics = _checked_metrics(raw.get("metrics", []), system_raw, names, problems)
+    plots = _checked_plots(raw.get("plots", []), metrics, names, problems)
+    if problems:
+        raise ScenarioError(label, problems)
+    return Scenario(
+        name=header["name"], title=header["title"], source=header["source"],
+        description=str(header.get("description", "")), note=str(header.get("note", "")),
+        fast=bool(header.get("fast", False)), path=path, system_raw=system_raw, runs=runs,
+        derived=derived, metrics=metrics, plots=plots, overrides=list(overrides))
+
+
+def _checked_header(raw: Mapping[str, Any], label: str, problems: list[str]) -> dict[str, Any]:
+    """The ``[scenario]`` table (raises when there is none); its problems go to ``problems``."""
     header = raw.get("scenario")
     if not isinstance(header, dict):
         raise ScenarioError(label, [("a scenario file needs a [scenario] table (name, title, "
@@ -353,10 +374,13 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
     for key in ("name", "title", "source"):
         if not isinstance(header.get(key), str) or not header.get(key):
             problems.append(f"scenario: '{key}' is required (a string)")
-    system_raw = {k: v for k, v in raw.items() if k not in SCENARIO_KEYS}
+    return header
 
+
+def _checked_runs(entries: Any, problems: list[str]) -> list[tuple[str, list[str]]]:
+    """The ``[[runs]]`` as (name, --set assignments); one run "main" when there are none."""
     runs: list[tuple[str, list[str]]] = []
-    for k, r in enumerate(raw.get("runs", [])):
+    for k, r in enumerate(entries):
         where = f"runs[{k}]"
         if not isinstance(r, dict) or not isinstance(r.get("name"), str):
             problems.append(f"{where}: needs 'name' (a string) and optional 'set' (a list)")
@@ -374,8 +398,14 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
         runs.append((r["name"], list(sets)))
     if not runs:
         runs = [("main", [])]
+    return runs
 
-    # every run's system must load; collect the names its expressions may use
+
+def _recorded_names(system_raw: dict[str, Any], runs: list[tuple[str, list[str]]],
+                    path: Path | None, overrides: Sequence[str], problems: list[str]
+                    ) -> set[str]:
+    """Load every run's system; the names its expressions may use: ``time`` and the recorded
+    variables (prefixed ``<run>.`` with several runs)."""
     names: set[str] = {"time"}
     for run, sets in runs:
         try:
@@ -388,9 +418,14 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
             recorded = [str(r) for r in system.record]
         prefix = "" if len(runs) == 1 else f"{run}."
         names |= {prefix + r for r in recorded}
+    return names
 
+
+def _checked_derived(entries: Any, names: set[str], problems: list[str]
+                     ) -> list[tuple[str, str, str]]:
+    """The ``[[derived]]`` series as (name, expr, unit); each name joins ``names``."""
     derived: list[tuple[str, str, str]] = []
-    for k, d in enumerate(raw.get("derived", [])):
+    for k, d in enumerate(entries):
         where = f"derived[{k}]"
         if not isinstance(d, dict) or not isinstance(d.get("name"), str) or \
                 not isinstance(d.get("expr"), str):
@@ -399,95 +434,148 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
         problems.extend(_check_expr(d["expr"], names, where))
         names.add(d["name"])
         derived.append((d["name"], d["expr"], str(d.get("unit", ""))))
+    return derived
 
+
+def _checked_metrics(entries: Any, system_raw: Mapping[str, Any], names: set[str],
+                     problems: list[str]) -> list[MetricSpec]:
+    """The ``[[metrics]]`` entries that could be read, and no key defined twice."""
     metrics: list[MetricSpec] = []
-    for k, m in enumerate(raw.get("metrics", [])):
-        where = f"metrics[{k}]"
-        if not isinstance(m, dict):
-            problems.append(f"{where}: must be a table")
-            continue
-        for key in sorted(set(m) - _METRIC_KEYS):
-            problems.append(f"{where}: unknown key {key!r} (allowed: "
-                            f"{', '.join(sorted(_METRIC_KEYS))})")
-        if not isinstance(m.get("key"), str) or not isinstance(m.get("expr"), str):
-            problems.append(f"{where}: needs 'key' and 'expr' (strings)")
-            continue
-        kind = m.get("kind", "mean_abs")
-        if kind not in METRIC_KINDS:
-            problems.append(f"{where}: unknown kind {kind!r} (one of {', '.join(METRIC_KINDS)})")
-            continue
-        problems.extend(_check_expr(m["expr"], names, where))
-        if m.get("mask") is not None:
-            problems.extend(_check_expr(str(m["mask"]), names, f"{where}.mask"))
-        req = m.get("requirement")
-        if req is not None and (not isinstance(req, dict) or req.get("relation") not in RELATIONS
-                                or isinstance(req.get("value"), bool)
-                                or not isinstance(req.get("value"), (int, float))):
-            problems.append(f"{where}: requirement needs 'value' (a number) and 'relation' (one "
-                            f"of {', '.join(RELATIONS)})")
-            req = None
-        if req is not None and set(req) - _REQUIREMENT_KEYS:
-            problems.append(f"{where}: requirement: unknown key(s) "
-                            f"{', '.join(sorted(set(req) - _REQUIREMENT_KEYS))} (allowed: "
-                            f"{', '.join(sorted(_REQUIREMENT_KEYS))})")
-        if req is not None and not isinstance(req.get("magnitude", False), bool):
-            problems.append(f"{where}: requirement 'magnitude' must be true or false")
-        seed = m.get("seed")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, float))):
-            problems.append(f"{where}: 'seed' must be a number")
-            seed = None
-        agree = m.get("agree", {})
-        agree_why = ""
-        if not isinstance(agree, dict) or set(agree) - _AGREE_KEYS:
-            problems.append(f"{where}: 'agree' takes 'abs' and/or 'rel' (with a numeric seed), "
-                            "or 'above' or 'below' (a bound the seed states), and 'why'")
-            agree = {}
-        elif agree:
-            agree_why = agree.get("why", "")
-            agree = {k2: v for k2, v in agree.items() if k2 != "why"}
-            problems.extend(_check_agree(agree, agree_why, seed, where))
-            if any(isinstance(v, bool) or not isinstance(v, (int, float))
-                   for v in agree.values()):
-                agree = {}
-        if m.get("absolute") and (seed is not None or agree or req is not None):
-            problems.append(f"{where}: 'absolute = true' with a seed, 'agree' or a requirement "
-                            "would hide the sign of the value the verdict is on; compare the "
-                            "signed value (a requirement on the size of an error: "
-                            "requirement.magnitude = true)")
-        scale = _number(m, "scale", where, problems, 1.0)
-        if scale <= 0.0:
-            problems.append(f"{where}: 'scale' must be positive (a negative scale flips the "
-                            f"sign the verdict sees), got {scale:g}")
-        read = m.get("read", "-3dB")
-        if "read" in m and kind != "chirp_bandwidth":
-            problems.append(f"{where}: 'read' is for chirp_bandwidth metrics only")
-        elif read not in CHIRP_READS:
-            problems.append(f"{where}: 'read' must be one of {', '.join(CHIRP_READS)}, "
-                            f"got {read!r}")
-            read = "-3dB"
-        if kind == "chirp_bandwidth":
-            sig = m.get("signal")
-            chirps = [s for s in system_raw.get("signals", []) if isinstance(s, dict)
-                      and s.get("to") == sig and s.get("type") == "chirp"]
-            if not chirps:
-                problems.append(f"{where}: a chirp_bandwidth metric needs 'signal' naming an "
-                                f"input driven by a chirp signal (got {sig!r})")
-        metrics.append(MetricSpec(
-            key=m["key"], kind=kind, expr=m["expr"],
-            after=_number(m, "after", where, problems, -math.inf),
-            until=_number(m, "until", where, problems, math.inf),
-            mask=m.get("mask"), absolute=bool(m.get("absolute", False)),
-            scale=scale, unit=str(m.get("unit", "")),
-            seed=None if seed is None else float(seed), seed_text=str(m.get("seed_text", "")),
-            agree={k2: float(v) for k2, v in agree.items()}, requirement=req,
-            signal=m.get("signal"), note=str(m.get("note", "")), read=str(read),
-            agree_why=str(agree_why)))
+    for k, m in enumerate(entries):
+        spec = _checked_metric(m, f"metrics[{k}]", system_raw, names, problems)
+        if spec is not None:
+            metrics.append(spec)
     keys = [m.key for m in metrics]
     for key in sorted({k for k in keys if keys.count(k) > 1}):
         problems.append(f"metrics: key {key!r} is defined twice")
+    return metrics
 
+
+def _checked_metric(m: Any, where: str, system_raw: Mapping[str, Any], names: set[str],
+                    problems: list[str]) -> MetricSpec | None:
+    """One ``[[metrics]]`` entry (the verdict rules of the module docstring); None when it is
+    not a table, lacks key/expr or has an unknown kind."""
+    if not isinstance(m, dict):
+        problems.append(f"{where}: must be a table")
+        return None
+    for key in sorted(set(m) - _METRIC_KEYS):
+        problems.append(f"{where}: unknown key {key!r} (allowed: "
+                        f"{', '.join(sorted(_METRIC_KEYS))})")
+    if not isinstance(m.get("key"), str) or not isinstance(m.get("expr"), str):
+        problems.append(f"{where}: needs 'key' and 'expr' (strings)")
+        return None
+    kind = m.get("kind", "mean_abs")
+    if kind not in METRIC_KINDS:
+        problems.append(f"{where}: unknown kind {kind!r} (one of {', '.join(METRIC_KINDS)})")
+        return None
+    problems.extend(_check_expr(m["expr"], names, where))
+    if m.get("mask") is not None:
+        problems.extend(_check_expr(str(m["mask"]), names, f"{where}.mask"))
+    req = _checked_requirement(m.get("requirement"), where, problems)
+    seed = _checked_seed(m.get("seed"), where, problems)
+    agree, agree_why = _checked_agreement(m.get("agree", {}), seed, where, problems)
+    scale = _checked_sign_kept(m, bool(seed is not None or agree or req is not None), where,
+                               problems)
+    read = _checked_chirp_reading(m, kind, system_raw, where, problems)
+    return MetricSpec(
+        key=m["key"], kind=kind, expr=m["expr"],
+        after=_number(m, "after", where, problems, -math.inf),
+        until=_number(m, "until", where, problems, math.inf),
+        mask=m.get("mask"), absolute=bool(m.get("absolute", False)),
+        scale=scale, unit=str(m.get("unit", "")),
+        seed=None if seed is None else float(seed), seed_text=str(m.get("seed_text", "")),
+        agree={k2: float(v) for k2, v in agree.items()}, requirement=req,
+        signal=m.get("signal"), note=str(m.get("note", "")), read=str(read),
+        agree_why=str(agree_why))
+
+
+def _checked_requirement(req: Any, where: str, problems: list[str]) -> dict[str, Any] | None:
+    """A metric's ``requirement`` table; None when absent or unusable."""
+    if req is not None and (not isinstance(req, dict) or req.get("relation") not in RELATIONS
+                            or isinstance(req.get("value"), bool)
+                            or not isinstance(req.get("value"), (int, float))):
+        problems.append(f"{where}: requirement needs 'value' (a number) and 'relation' (one "
+                        f"of {', '.join(RELATIONS)})")
+        req = None
+    if req is not None and set(req) - _REQUIREMENT_KEYS:
+        problems.append(f"{where}: requirement: unknown key(s) "
+                        f"{', '.join(sorted(set(req) - _REQUIREMENT_KEYS))} (allowed: "
+                        f"{', '.join(sorted(_REQUIREMENT_KEYS))})")
+    if req is not None and not isinstance(req.get("magnitude", False), bool):
+        problems.append(f"{where}: requirement 'magnitude' must be true or false")
+    return req
+
+
+def _checked_seed(seed: Any, where: str, problems: list[str]) -> Any:
+    """A metric's ``seed``: a number or None (absent or unusable)."""
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, float))):
+        problems.append(f"{where}: 'seed' must be a number")
+        seed = None
+    return seed
+
+
+def _checked_sign_kept(m: Mapping[str, Any], has_verdict: bool, where: str,
+                       problems: list[str]) -> float:
+    """Verdicts never hide a sign: no ``absolute`` on a metric with a verdict (``has_verdict``:
+    a seed, an agreement or a requirement), and a positive ``scale`` (returned)."""
+    if m.get("absolute") and has_verdict:
+        problems.append(f"{where}: 'absolute = true' with a seed, 'agree' or a requirement "
+                        "would hide the sign of the value the verdict is on; compare the "
+                        "signed value (a requirement on the size of an error: "
+                        "requirement.magnitude = true)")
+    scale = _number(m, "scale", where, problems, 1.0)
+    if scale <= 0.0:
+        problems.append(f"{where}: 'scale' must be positive (a negative scale flips the "
+                        f"sign the verdict sees), got {scale:g}")
+    return scale
+
+
+def _checked_agreement(agree: Any, seed: Any, where: str, problems: list[str]
+                       ) -> tuple[dict[str, Any], Any]:
+    """A metric's ``agree`` table split into its tolerance or bound and its ``why`` ({} when
+    absent or unusable)."""
+    agree_why = ""
+    if not isinstance(agree, dict) or set(agree) - _AGREE_KEYS:
+        problems.append(f"{where}: 'agree' takes 'abs' and/or 'rel' (with a numeric seed), "
+                        "or 'above' or 'below' (a bound the seed states), and 'why'")
+        agree = {}
+    elif agree:
+        agree_why = agree.get("why", "")
+        agree = {k2: v for k2, v in agree.items() if k2 != "why"}
+        problems.extend(_check_agree(agree, agree_why, seed, where))
+        if any(isinstance(v, bool) or not isinstance(v, (int, float))
+               for v in agree.values()):
+            agree = {}
+    return agree, agree_why
+
+
+def _checked_chirp_reading(m: Mapping[str, Any], kind: str, system_raw: Mapping[str, Any],
+                           where: str, problems: list[str]) -> Any:
+    """A metric's ``read`` (chirp_bandwidth only; default -3dB), and for a chirp_bandwidth
+    metric that its ``signal`` is driven by a chirp."""
+    read = m.get("read", "-3dB")
+    if "read" in m and kind != "chirp_bandwidth":
+        problems.append(f"{where}: 'read' is for chirp_bandwidth metrics only")
+    elif read not in CHIRP_READS:
+        problems.append(f"{where}: 'read' must be one of {', '.join(CHIRP_READS)}, "
+                        f"got {read!r}")
+        read = "-3dB"
+    if kind == "chirp_bandwidth":
+        sig = m.get("signal")
+        chirps = [s for s in system_raw.get("signals", []) if isinstance(s, dict)
+                  and s.get("to") == sig and s.get("type") == "chirp"]
+        if not chirps:
+            problems.append(f"{where}: a chirp_bandwidth metric needs 'signal' naming an "
+                            f"input driven by a chirp signal (got {sig!r})")
+    return read
+
+
+def _checked_plots(entries: Any, metrics: list[MetricSpec], names: set[str],
+                   problems: list[str]) -> list[dict[str, Any]]:
+    """The ``[[plots]]`` entries that hold together (keys, types, expressions); no file
+    written twice."""
     plots: list[dict[str, Any]] = []
-    for k, p in enumerate(raw.get("plots", [])):
+    for k, p in enumerate(entries):
         where = f"plots[{k}]"
         found = check_plot(p, where, {m.key: m.kind for m in metrics})
         problems.extend(found)
@@ -502,14 +590,7 @@ def build_scenario(raw: Mapping[str, Any], path: Path | None = None,
     files = [str(p["file"]) for p in plots]
     for f in sorted({f for f in files if files.count(f) > 1}):
         problems.append(f"plots: file {f!r} is written twice")
-
-    if problems:
-        raise ScenarioError(label, problems)
-    return Scenario(
-        name=header["name"], title=header["title"], source=header["source"],
-        description=str(header.get("description", "")), note=str(header.get("note", "")),
-        fast=bool(header.get("fast", False)), path=path, system_raw=system_raw, runs=runs,
-        derived=derived, metrics=metrics, plots=plots, overrides=list(overrides))
+    return plots
 
 
 def _check_agree(agree: Mapping[str, Any], why: Any, seed: Any, where: str) -> list[str]:
