@@ -18,7 +18,7 @@ from orchestrator.scenarios.definition import (
     load_scenario,
     scenario_files,
 )
-from orchestrator.scenarios.metrics import chirp_bandwidth
+from orchestrator.scenarios.metrics import Chirp, chirp_bandwidth
 from orchestrator.scenarios.run import run_scenario
 
 
@@ -79,7 +79,7 @@ def test_chirp_bandwidth_of_a_followed_chirp_is_not_reached_not_the_end_frequenc
     f0, f1, dur, amp, bias = 0.01, 1.0, 100.0, 0.8, 1.0
     t = np.arange(0.0, dur, 1e-3)
     ref = bias + amp * np.sin(2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t**2))
-    res = chirp_bandwidth(t, ref, ref, bias, amp, f0, f1, dur)
+    res = chirp_bandwidth(t, ref, ref, Chirp(f0, f1, dur, amplitude=amp, bias=bias))
     assert math.isnan(res["bandwidth_rad_s"]) and res["status"] == 0.0
     assert 0.97 * 2 * np.pi * f1 < res["bound_rad_s"] < 2 * np.pi * f1
 

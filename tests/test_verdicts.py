@@ -17,7 +17,7 @@ import pytest
 from orchestrator.scenarios.definition import SCENARIO_DIR as SC_DIR
 from orchestrator.scenarios.definition import MetricSpec, ScenarioError, build_scenario
 from orchestrator.scenarios.evaluation import compare
-from orchestrator.scenarios.metrics import chirp_bandwidth
+from orchestrator.scenarios.metrics import Chirp, chirp_bandwidth
 from orchestrator.scenarios.run import run_scenario
 
 
@@ -245,7 +245,7 @@ def test_chirp_bandwidth_of_an_underdamped_second_order_system() -> None:
     f0, f1, dur = 0.02, 1.2, 600.0
     t, ref = _chirp(f0, f1, dur)
     y = _respond([wn**2], [1.0, 2 * zeta * wn, wn**2], t, ref)
-    res = chirp_bandwidth(t, y, ref, 1.0, 1.0, f0, f1, dur)
+    res = chirp_bandwidth(t, y, ref, Chirp(f0, f1, dur, amplitude=1.0, bias=1.0))
     assert res["status"] == 1.0 and math.isnan(res["bound_rad_s"])
     # one reference cycle at wb spans d(w) = 2 pi (f1 - f0)/dur x (2 pi/wb); quasi-steady lag
     dw = 2 * np.pi * (f1 - f0) / dur * (2 * np.pi / wb)
@@ -259,7 +259,7 @@ def test_chirp_bandwidth_of_a_first_order_lag(wc: float) -> None:
     f0, f1, dur = 0.01, 2.0, 200.0
     t, ref = _chirp(f0, f1, dur)
     y = _respond([1.0], [1.0 / wc, 1.0], t, ref)
-    res = chirp_bandwidth(t, y, ref, 1.0, 1.0, f0, f1, dur)
+    res = chirp_bandwidth(t, y, ref, Chirp(f0, f1, dur, amplitude=1.0, bias=1.0))
     assert res["status"] == 1.0
     df = 2 * np.pi * (f1 - f0) / dur * (2 * np.pi / wc)
     assert abs(res["bandwidth_rad_s"] - wc) <= 2 * df + 0.02 * wc
@@ -272,7 +272,7 @@ def test_chirp_bandwidth_not_reached_within_the_chirp_is_nan_with_a_lower_bound(
     f0, f1, dur = 0.01, 0.5, 100.0
     t, ref = _chirp(f0, f1, dur)
     y = _respond([1.0], [1.0 / 5.0, 1.0], t, ref)
-    res = chirp_bandwidth(t, y, ref, 1.0, 1.0, f0, f1, dur)
+    res = chirp_bandwidth(t, y, ref, Chirp(f0, f1, dur, amplitude=1.0, bias=1.0))
     assert math.isnan(res["bandwidth_rad_s"]) and res["status"] == 0.0
     assert 0.95 * 2 * np.pi * f1 < res["bound_rad_s"] <= 2 * np.pi * f1 < 5.0
     # the thesis' fallback (section 4.3): the frequency of the smallest maximum, near the end
@@ -291,7 +291,7 @@ def test_chirp_bandwidth_below_the_chirp_start_is_an_upper_bound() -> None:
     f0, f1, dur = 0.05, 0.2, 100.0
     t, ref = _chirp(f0, f1, dur)
     y = _respond([1.0], [1.0 / 0.02, 1.0], t, ref)
-    res = chirp_bandwidth(t, y, ref, 1.0, 1.0, f0, f1, dur)
+    res = chirp_bandwidth(t, y, ref, Chirp(f0, f1, dur, amplitude=1.0, bias=1.0))
     assert math.isnan(res["bandwidth_rad_s"]) and res["status"] == -1.0
     k = (f1 - f0) / dur
     t2 = (-f0 + math.sqrt(f0**2 + 4 * k)) / k
@@ -304,7 +304,8 @@ def test_chirp_bandwidth_thesis_rule_takes_the_smallest_maximum_above_3db() -> N
     f0, f1, dur, amp = 0.01, 1.0, 100.0, 0.8
     t, ref = _chirp(f0, f1, dur, amp)
     env = np.where((t > 40) & (t < 50), 0.9, 1.0)
-    res = chirp_bandwidth(t, 1.0 + env * (ref - 1.0), ref, 1.0, amp, f0, f1, dur)
+    res = chirp_bandwidth(t, 1.0 + env * (ref - 1.0), ref,
+                          Chirp(f0, f1, dur, amplitude=amp, bias=1.0))
     assert res["status"] == 0.0 and 40.0 < res["min_peak_time_s"] < 50.0
     f_dip = 2 * np.pi * (f0 + (f1 - f0) * res["min_peak_time_s"] / dur)
     assert res["thesis_rule_rad_s"] == pytest.approx(f_dip)

@@ -58,12 +58,10 @@ def compute_metric(spec: MetricSpec, ns: Mapping[str, np.ndarray],
     y, sel, info = metric_samples(spec, ns)
     if spec.kind == "chirp_bandwidth":
         sig = signals[str(spec.signal)]
-        bias, amp = float(sig.get("bias", 0.0)), float(sig["amplitude"])
+        chirp = mt.Chirp.of_signal(sig)
+        amp = chirp.amplitude
         ref = chirp_reference(spec, ns, sig)
-        res = mt.chirp_bandwidth(t[sel], y[sel], ref[sel], bias, amp,
-                                 float(sig["f0"]), float(sig["f1"]), float(sig["duration"]),
-                                 float(sig.get("start_time", 0.0)),
-                                 str(sig.get("method", "linear")))
+        res = mt.chirp_bandwidth(t[sel], y[sel], ref[sel], chirp)
         value = res["thesis_rule_rad_s"] if spec.read == "thesis" else res["bandwidth_rad_s"]
         out = {spec.key: value * spec.scale}
         out.update({f"{spec.key}_{k}": v for k, v in res.items() if k != "bandwidth_rad_s"})

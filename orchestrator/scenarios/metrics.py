@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -36,25 +39,50 @@ def window(t: np.ndarray, after: float = -np.inf, until: float = np.inf) -> np.n
     return (tt >= after) & (tt <= until)
 
 
-def chirp_frequency(t: np.ndarray, f0: float, f1: float, duration: float,
-                    start_time: float = 0.0, method: str = "linear") -> np.ndarray:
-    """Instantaneous frequency (Hz) of the chirp sources of orchestrator/cosim/signals.py."""
-    tau = np.clip(np.asarray(t, dtype=float) - start_time, 0.0, duration)
-    if method == "linear":
-        return f0 + (f1 - f0) * tau / duration
-    return f0 * (f1 / f0) ** (tau / duration)
+@dataclass(frozen=True)
+class Chirp:
+    """A chirp source of orchestrator/cosim/signals.py: ``bias + amplitude sin(phi(t))``, its
+    frequency going from ``f0`` to ``f1`` (Hz) over ``duration`` (s) from ``start_time``,
+    ``method`` "linear" or "exponential"."""
+
+    f0: float
+    f1: float
+    duration: float
+    amplitude: float
+    bias: float = 0.0
+    start_time: float = 0.0
+    method: str = "linear"
+
+    @classmethod
+    def of_signal(cls, sig: Mapping[str, Any]) -> Chirp:
+        """The chirp a ``[[signals]]`` entry of type chirp describes (its defaults: bias 0,
+        start_time 0, method linear)."""
+        return cls(f0=float(sig["f0"]), f1=float(sig["f1"]), duration=float(sig["duration"]),
+                   amplitude=float(sig["amplitude"]), bias=float(sig.get("bias", 0.0)),
+                   start_time=float(sig.get("start_time", 0.0)),
+                   method=str(sig.get("method", "linear")))
 
 
-def chirp_cycles(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: float,
-                 start_time: float = 0.0) -> dict[str, np.ndarray]:
-    """Per complete reference cycle (between upward crossings of ``bias``, from ``start_time``):
-    the time of the response's maximum (``time``), that maximum above the bias (``peak``) and
-    the response's amplitude, half its peak-to-peak (``amplitude``)."""
+def chirp_frequency(t: np.ndarray, chirp: Chirp) -> np.ndarray:
+    """Instantaneous frequency (Hz) of the chirp at the times ``t``."""
+    c = chirp
+    tau = np.clip(np.asarray(t, dtype=float) - c.start_time, 0.0, c.duration)
+    if c.method == "linear":
+        return c.f0 + (c.f1 - c.f0) * tau / c.duration
+    return c.f0 * (c.f1 / c.f0) ** (tau / c.duration)
+
+
+def chirp_cycles(t: np.ndarray, y: np.ndarray, reference: np.ndarray,
+                 chirp: Chirp) -> dict[str, np.ndarray]:
+    """Per complete reference cycle (between upward crossings of the chirp's bias, from its
+    start_time): the time of the response's maximum (``time``), that maximum above the bias
+    (``peak``) and the response's amplitude, half its peak-to-peak (``amplitude``)."""
+    bias = chirp.bias
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     r = np.asarray(reference, dtype=float) - bias
     up = np.nonzero((r[:-1] < 0.0) & (r[1:] >= 0.0))[0] + 1
-    up = up[t[up] >= start_time]
+    up = up[t[up] >= chirp.start_time]
     peaks, amps, times = [], [], []
     for a, b in itertools.pairwise(up):
         k = a + int(np.argmax(y[a:b]))
@@ -64,20 +92,18 @@ def chirp_cycles(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: floa
     return {"time": np.array(times), "peak": np.array(peaks), "amplitude": np.array(amps)}
 
 
-def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: float,
-                    amplitude: float, f0: float, f1: float, duration: float,
-                    start_time: float = 0.0, method: str = "linear",
+def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, chirp: Chirp,
                     level: float = 10.0 ** (-3.0 / 20.0)) -> dict[str, float]:
     """-3 dB bandwidth from a chirp tracking run: measured where it is seen, never bounded by
     the chirp.
 
-    The reference is ``bias + amplitude sin(phi(t))``; every complete cycle of the reference
-    (between its upward crossings of ``bias``) gives the response's amplitude over the cycle,
-    ``(max(y) - min(y)) / 2`` - the gain times ``amplitude`` for a quasi-steady sweep, whatever
-    the response's offset (a steady tracking error shifts the maximum, not the amplitude). The
-    -3 dB point is the instantaneous chirp frequency (rad/s) of the first cycle whose amplitude
-    falls below ``level * amplitude`` (section 4.3: "the frequency at -3 dB of gain").
-    ``status``:
+    The reference is ``chirp``, ``bias + amplitude sin(phi(t))``; every complete cycle of the
+    reference (between its upward crossings of ``bias``) gives the response's amplitude over
+    the cycle, ``(max(y) - min(y)) / 2`` - the gain times ``amplitude`` for a quasi-steady
+    sweep, whatever the response's offset (a steady tracking error shifts the maximum, not the
+    amplitude). The -3 dB point is the instantaneous chirp frequency (rad/s) of the first cycle
+    whose amplitude falls below ``level * amplitude`` (section 4.3: "the frequency at -3 dB of
+    gain"). ``status``:
 
     - ``1`` (measured): a cycle after the first falls below -3 dB; ``bandwidth_rad_s`` is its
       frequency;
@@ -96,7 +122,7 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
     ``min_peak_rad`` / ``min_peak_time_s`` / ``min_peak_frequency_rad_s`` are that smallest
     maximum; ``thesis_below_3db`` says which of the two rules applied. NaN everywhere when the record holds fewer than two complete cycles (``cycles``).
     """
-    cyc = chirp_cycles(t, y, reference, bias, start_time)
+    cyc = chirp_cycles(t, y, reference, chirp)
     nan = float("nan")
     if len(cyc["time"]) < 2:
         return {"bandwidth_rad_s": nan, "status": nan, "bound_rad_s": nan,
@@ -107,10 +133,9 @@ def chirp_bandwidth(t: np.ndarray, y: np.ndarray, reference: np.ndarray, bias: f
     peaks_a, amps_a, times_a = cyc["peak"], cyc["amplitude"], cyc["time"]
 
     def w(tk: float) -> float:
-        return float(2.0 * np.pi * chirp_frequency(np.array([tk]), f0, f1, duration,
-                                                   start_time, method)[0])
+        return float(2.0 * np.pi * chirp_frequency(np.array([tk]), chirp)[0])
 
-    threshold = level * amplitude
+    threshold = level * chirp.amplitude
     k_min = int(np.argmin(peaks_a))
     peak_below = np.nonzero(peaks_a < threshold)[0]
     out = {"min_peak_rad": float(peaks_a[k_min]), "min_peak_time_s": float(times_a[k_min]),

@@ -273,8 +273,9 @@ def _chirp_gain_panel(ax: Any, spec: MetricSpec, ns: Mapping[str, np.ndarray],
         return
     y, sel, _ = metric_samples(spec, ns)
     ref = chirp_reference(spec, ns, sig)
-    amp, bias = float(sig["amplitude"]), float(sig.get("bias", 0.0))
-    cyc = mt.chirp_cycles(t[sel], y[sel], ref[sel], bias, float(sig.get("start_time", 0.0)))
+    chirp = mt.Chirp.of_signal(sig)
+    amp = chirp.amplitude
+    cyc = mt.chirp_cycles(t[sel], y[sel], ref[sel], chirp)
     colour = colours.get(spec.expr, "k")
     ax.plot(cyc["time"], cyc["amplitude"] / amp, color=colour, linewidth=1.2,
             label="gain per cycle: half peak-to-peak / A")
