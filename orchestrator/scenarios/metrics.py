@@ -27,12 +27,6 @@ def oscillation_frequency(t: np.ndarray, y: np.ndarray, settle_fraction: float =
     return float((len(tc) - 1) / (tc[-1] - tc[0]))
 
 
-def mean_abs_error(t: np.ndarray, y: np.ndarray, ref: np.ndarray, after: float = 0.0) -> float:
-    """Mean absolute error of ``y`` against ``ref`` for ``t >= after``."""
-    mask = np.asarray(t) >= after
-    return float(np.mean(np.abs(np.asarray(y)[mask] - np.asarray(ref)[mask])))
-
-
 def window(t: np.ndarray, after: float = -np.inf, until: float = np.inf) -> np.ndarray:
     """Boolean mask of the samples with ``after <= t <= until``."""
     tt = np.asarray(t, dtype=float)
