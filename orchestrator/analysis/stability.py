@@ -285,14 +285,6 @@ DEFAULTS = {"m_h": 0.05, "b_h": 1.0, "k_h": 5.0, "M_a": 0.06, "B_a": 3.0, "G_a":
             "k_L": 1.596, "advantage": 0.5, "hand_lever": 0.185}
 
 
-@dataclass
-class LoopModel:
-    """Batched closed loops of one scheme for N configurations."""
-
-    A_cont: np.ndarray   # (N, 6, 6) continuous closed loop [theta_m, omega_m, theta_p, omega_p, theta_ref, omega_ref]
-    A_samp: np.ndarray   # (N, n, n) sampled closed loop (plant + controller states)
-
-
 def _arrays(cfg: Mapping[str, Any]) -> dict[str, np.ndarray]:
     unknown = sorted(set(cfg) - set(PARAMS))
     if unknown:

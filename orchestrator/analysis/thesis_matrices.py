@@ -53,7 +53,6 @@ from threadpoolctl import threadpool_limits
 
 from orchestrator.analysis.gain_design import PlantParameters, plant_parameters
 from orchestrator.analysis.stability import (
-    DEFAULTS,
     Engine,
     StabilityError,
     _arrays,
@@ -259,10 +258,6 @@ class ThesisEngine(Engine):
         with threadpool_limits(limits=1):
             ev = np.linalg.eigvals(closed_loop(self.scheme, p, self.variant, self.gainset_id))
         return {"max_real": ev.real.max(axis=1)}
-
-
-def default_config() -> dict[str, float]:
-    return dict(DEFAULTS)
 
 
 def low_level_margin(scheme: str, M: np.ndarray, k_L: np.ndarray, v: Variant = PRINTED,
