@@ -226,6 +226,11 @@ class Design:
     terms: list[tuple[int, int]]
     coefficients: np.ndarray     # (4, n_terms)
 
+    @property
+    def degrees(self) -> tuple[int, int]:
+        """The highest powers of x and of y among the fitted terms."""
+        return max(px for px, _ in self.terms), max(py for _, py in self.terms)
+
     def fitted(self) -> np.ndarray:
         xx, yy = np.meshgrid(self.tau_pay, self.k_vsm, indexing="ij")
         return np.stack([evaluate_polynomial(c, self.terms, xx, yy)
@@ -257,6 +262,7 @@ _GAIN_META = (("K1", "omega_p", "A.s/rad"), ("K2", "theta_p", "A/rad"),
 def render_toml(d: Design, p: PlantParameters) -> str:
     """The gain set in the schema exo-gainset/1 (firmware/control/README.md)."""
     fit = d.fitted()
+    x_degree, y_degree = d.degrees
     rel = np.max(np.abs(fit - d.gains), axis=(0, 1)) / np.max(np.abs(d.gains), axis=(0, 1))
     lines = [
         "# The project's gain set: python-control LQR on the linear model of thesis Eq. 4.3 built",
@@ -281,7 +287,7 @@ def render_toml(d: Design, p: PlantParameters) -> str:
         "#   design       Q = diag(0, 100, 0, 0), R = 0.0331 (Eq. 4.22); grid 20 payloads",
         (f"#                M = 0..{PAYLOAD_MAX_KG} kg x 14 stiffnesses K_vsm(0) .. "
          f"K_vsm({DEFLECTION_MAX} rad) (Eq. 3.11)"),
-        (f"#   fit          least squares, x^0..x^{X_DEGREE} y^0..y^{Y_DEGREE} "
+        (f"#   fit          least squares, x^0..x^{x_degree} y^0..y^{y_degree} "
          "(Appendix B monomial order); max |fit - LQR| / max|K|"),
         "#                at the grid points: " + ", ".join(
             f"{name} {r:.2e}" for (name, _, _), r in zip(_GAIN_META, rel)),
@@ -291,7 +297,7 @@ def render_toml(d: Design, p: PlantParameters) -> str:
         "id = 2",
         ('description = "Project LQR schedule: python-control lqr on Eq. 4.3 (plant manifest '
          f'defaults, current input, {p.describe_beta()}), Q, R of Eq. 4.22, 280 points, '
-         f'polynomial degrees {X_DEGREE}/{Y_DEGREE}"'),
+         f'polynomial degrees {x_degree}/{y_degree}"'),
         'source = "orchestrator/analysis/gain_design.py"',
         'output = "current"',
         'feedforward = "appendix_c"',
@@ -310,7 +316,7 @@ def render_toml(d: Design, p: PlantParameters) -> str:
     ]
     for (name, state, unit), coeffs in zip(_GAIN_META, d.coefficients):
         lines += ["", "[[gain]]", f'name = "{name}"', f'state = "{state}"', f'unit = "{unit}"',
-                  f"x_degree = {X_DEGREE}", f"y_degree = {Y_DEGREE}", "coefficients = ["]
+                  f"x_degree = {x_degree}", f"y_degree = {y_degree}", "coefficients = ["]
         lines += [f"  {float(c)!r}," for c in coeffs]
         lines.append("]")
     return "\n".join(lines) + "\n"
