@@ -71,9 +71,12 @@
  * continuous-time Real inputs of the ME FMUs, no event iteration (FMI 2.0 allows setting
  * them in continuous-time mode) unless an event indicator changed sign through the new
  * inputs.  Absolute tolerances are atol times each state's nominal (both solvers).
- * Measured on thesis.admittance_constant (bench/bench_master.py): CVODE 4 steps and a
- * restart per 1 ms sample, ~50x real time; ode23s 1.3 steps, ~250x (with the FMI-call
- * batching below and OPT_SAMPLED_READS).
+ * Measured on thesis.admittance_constant (`.venv/bin/python bench/bench_master.py --stop 20`):
+ * before the issue-12 plant correction CVODE took 4 steps and a restart per 1 ms sample
+ * (~50x real time) and ode23s 1.3 steps (~250x); on the corrected plant (stiffer loop) the
+ * bench prints 1.81 steps and 7.42 RHS evaluations per sample for ode23s, 100-170x real time
+ * on a loaded 2-core machine (December 2026).  The bench prints the current figures; these
+ * are not asserted anywhere.
  *
  * Values pass through "slots" (doubles): an output read from an FMU lands in a slot, an
  * input port writes slot + signal table + noise table to an FMU input.  The continuous
