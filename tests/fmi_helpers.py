@@ -1,14 +1,16 @@
-"""Small test-side access to the project's FMUs through FMPy's low-level classes.
+"""The tests' one wrapper of an FMU instance through FMPy's low-level classes.
 
 Independent of the project's runtime: it drives the FMI C API exactly as any importer
-would (FMPy's ctypes bindings), by variable name.
+would (FMPy's ctypes bindings), by variable name: ``Instance`` (FMI 2.0 and 3.0, Model
+Exchange and Co-Simulation, a project model by name or any .fmu by path), ``instance`` (the
+same as a context manager) and ``evaluate`` (outputs at t = 0).
 """
 
 from __future__ import annotations
 
+import os
 import shutil
-import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from ctypes import byref
 from typing import Any
@@ -64,11 +66,18 @@ def fmi2_callbacks(sink: list[str]) -> fmi2CallbackFunctions:
 
 
 class Instance:
-    """One FMU instance addressed by variable names (FMI 2.0 or 3.0, ME or CS)."""
+    """One FMU instance addressed by variable names (FMI 2.0 or 3.0, ME or CS).
 
-    def __init__(self, model: str, fmi_version: str = "2", kind: str = "ME",
+    ``model`` is a project model name (``build/fmus``, orchestrator.common.paths.fmu_path) or the
+    path of an .fmu file (e.g. a test model built in a temporary directory).  Every message the
+    FMU passes to its logger is appended to ``messages``.  ``initialized`` becomes true once
+    initialization mode has been left; only then does ``close`` call Terminate (so an instance
+    whose initialization failed is just freed).
+    """
+
+    def __init__(self, model: str | os.PathLike[str], fmi_version: str = "2", kind: str = "ME",
                  name: str = "inst", unzipdir: str | None = None) -> None:
-        path = str(fmu_path(model, fmi_version))
+        path = str(model if _is_fmu_file(model) else fmu_path(str(model), fmi_version))
         self.md = read_model_description(path)
         self._own_dir = unzipdir is None
         self.unzipdir = unzipdir or extract(path)
@@ -83,6 +92,8 @@ class Instance:
         if fmi_version == "2":
             self.fmu = (FMU2Model if kind == "ME" else FMU2Slave)(**args)
             self.fmu.instantiate(loggingOn=False, callbacks=fmi2_callbacks(self.messages))
+            self._real = (self.fmu.setReal, self.fmu.getReal)
+            self._int = (self.fmu.setInteger, self.fmu.getInteger)
         else:
             def log3(env: Any, status: int, cat: bytes, msg: bytes) -> None:
                 self.messages.append(msg.decode("utf-8", "replace"))
@@ -90,66 +101,87 @@ class Instance:
             # FMI 3.0 has no process-wide slot: FMPy keeps the callback on the FMU object
             self.fmu = (FMU3Model if kind == "ME" else FMU3Slave)(**args)
             self.fmu.instantiate(loggingOn=False, logMessage=log3)
+            self._real = (self.fmu.setFloat64, self.fmu.getFloat64)
+            self._int = (self.fmu.setInt32, self.fmu.getInt32)
 
     def vr(self, name: str) -> int:
         return int(self.vars[name].valueReference)
 
-    def set(self, values: Mapping[str, float | int | bool]) -> None:
-        for name, value in values.items():
+    def set(self, values: Mapping[str, float | int | bool] | None = None, /,
+            **named: float | bool) -> None:
+        """Sets variables by name, from a mapping and/or keywords, one call per variable."""
+        for name, value in {**(values or {}), **named}.items():
             v = self.vars[name]
-            if self.fmi_version == "2":
-                if v.type == "Real":
-                    self.fmu.setReal([v.valueReference], [float(value)])
-                elif v.type == "Integer":
-                    self.fmu.setInteger([v.valueReference], [int(value)])
-                else:
-                    self.fmu.setBoolean([v.valueReference], [bool(value)])
+            if v.type in ("Real", "Float64"):
+                self._real[0]([v.valueReference], [float(value)])
+            elif v.type in ("Integer", "Int32"):
+                self._int[0]([v.valueReference], [int(value)])
             else:
-                if v.type == "Float64":
-                    self.fmu.setFloat64([v.valueReference], [float(value)])
-                elif v.type == "Int32":
-                    self.fmu.setInt32([v.valueReference], [int(value)])
-                else:
-                    self.fmu.setBoolean([v.valueReference], [bool(value)])
+                self.fmu.setBoolean([v.valueReference], [bool(value)])
 
     def get(self, name: str) -> float:
         v = self.vars[name]
-        if self.fmi_version == "2":
-            if v.type == "Real":
-                return float(self.fmu.getReal([v.valueReference])[0])
-            if v.type == "Integer":
-                return float(self.fmu.getInteger([v.valueReference])[0])
-            return float(self.fmu.getBoolean([v.valueReference])[0])
-        if v.type == "Float64":
-            return float(self.fmu.getFloat64([v.valueReference])[0])
-        if v.type == "Int32":
-            return float(self.fmu.getInt32([v.valueReference])[0])
+        if v.type in ("Real", "Float64"):
+            return float(self._real[1]([v.valueReference])[0])
+        if v.type in ("Integer", "Int32"):
+            return float(self._int[1]([v.valueReference])[0])
         return float(self.fmu.getBoolean([v.valueReference])[0])
 
-    def initialize(self, start_time: float = 0.0) -> None:
-        self.initialized = True
+    def set_reals(self, names: Sequence[str], values: Sequence[float]) -> None:
+        """Real variables set in one call (the order of ``names``)."""
+        self._real[0]([self.vars[n].valueReference for n in names], list(values))
+
+    def reals(self, *names: str) -> list[float]:
+        """Real variables read in one call."""
+        return list(self._real[1]([self.vars[n].valueReference for n in names]))
+
+    def initialize(self, start_time: float = 0.0, /, **params: float | bool) -> None:
+        """Initialization with ``params`` set first (FMI 2.0: after SetupExperiment); Model
+        Exchange continues to continuous-time mode."""
         if self.fmi_version == "2":
             self.fmu.setupExperiment(startTime=start_time)
+            self.set(params)
             self.fmu.enterInitializationMode()
             self.fmu.exitInitializationMode()
+            self.initialized = True
             if self.kind == "ME":
                 self.fmu.newDiscreteStates()
                 self.fmu.enterContinuousTimeMode()
         else:
+            self.set(params)
             self.fmu.enterInitializationMode(startTime=start_time)
             self.fmu.exitInitializationMode()
+            self.initialized = True
             if self.kind == "ME":
                 self.fmu.updateDiscreteStates()
                 self.fmu.enterContinuousTimeMode()
 
+    def step(self, t: float, h: float) -> None:
+        """Co-Simulation: DoStep from t over h."""
+        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+
+    def reset(self) -> None:
+        """Reset: back to the instantiated state with the start values."""
+        self.fmu.reset()
+        self.initialized = False
+
     def close(self) -> None:
         try:
-            if self.initialized:   # fmi2Terminate is not allowed before initialization
+            if self.initialized:   # Terminate is not allowed before initialization
                 self.fmu.terminate()
         finally:
             self.fmu.freeInstance()
             if self._own_dir:
                 shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+
+def _is_fmu_file(model: str | os.PathLike[str]) -> bool:
+    return isinstance(model, os.PathLike) or str(model).endswith(".fmu")
+
+
+def fmu_file(model: str, fmi_version: str = "2") -> str:
+    """The built project FMU of a model as a string path (for FMPy, libcosim, zipfile)."""
+    return str(fmu_path(model, fmi_version))
 
 
 @contextmanager
@@ -173,6 +205,3 @@ def evaluate(model: str, values: Mapping[str, Any], outputs: list[str],
     with instance(model, fmi_version, "ME", params=values) as inst:
         return {name: inst.get(name) for name in outputs}
 
-
-def tempdir() -> str:
-    return tempfile.mkdtemp(prefix="exo-test-")

@@ -11,9 +11,7 @@ Part 2 (below) tests the controller FMUs of firmware/controllers.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Iterator
@@ -21,14 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
+from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
-from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 from codegen.build import build_fmus
 from codegen.manifest import ManifestError, load_manifest
+from tests.fmi_helpers import Instance, fmu_file
 
 # ---------------------------------------------------------------------------------------
 # part 1: a sampled test model
@@ -155,71 +152,10 @@ def closed_form(k: np.ndarray, a: float, u: float = 1.0) -> np.ndarray:
     return u * (1.0 - a ** (k + 1.0))
 
 
-class Slave:
-    """A Co-Simulation instance of a built FMU through FMPy's low-level classes."""
-
-    def __init__(self, path: str, fmi_version: str) -> None:
-        self.md = read_model_description(path)
-        self.dir = extract(path)
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.type = {v.name: v.type for v in self.md.modelVariables}
-        self.messages: list[str] = []
-        args = {"guid": self.md.guid, "unzipDirectory": self.dir,
-                "modelIdentifier": self.md.coSimulation.modelIdentifier, "instanceName": "s"}
-        self.v = fmi_version
-        if fmi_version == "2":
-            self.fmu = FMU2Slave(**args)
-            self.fmu.instantiate(loggingOn=False)
-        else:
-            self.fmu = FMU3Slave(**args)
-            self.fmu.instantiate(loggingOn=False, logMessage=self._log3)
-        self.fmu.fmiCallLogger = None
-
-    def _log3(self, env: object, status: int, cat: bytes, msg: bytes) -> None:
-        self.messages.append(msg.decode())
-
-    def set(self, **values: float | bool) -> None:
-        for name, x in values.items():
-            t, vr = self.type[name], [self.vr[name]]
-            if t in ("Real", "Float64"):
-                (self.fmu.setReal if self.v == "2" else self.fmu.setFloat64)(vr, [float(x)])
-            elif t in ("Integer", "Int32"):
-                (self.fmu.setInteger if self.v == "2" else self.fmu.setInt32)(vr, [int(x)])
-            else:
-                self.fmu.setBoolean(vr, [bool(x)])
-
-    def get(self, name: str) -> float:
-        t, vr = self.type[name], [self.vr[name]]
-        if t in ("Real", "Float64"):
-            return float((self.fmu.getReal if self.v == "2" else self.fmu.getFloat64)(vr)[0])
-        if t in ("Integer", "Int32"):
-            return float((self.fmu.getInteger if self.v == "2" else self.fmu.getInt32)(vr)[0])
-        return float(self.fmu.getBoolean(vr)[0])
-
-    def init(self, t0: float = 0.0, **params: float | bool) -> None:
-        if self.v == "2":
-            self.fmu.setupExperiment(startTime=t0)
-            self.set(**params)
-            self.fmu.enterInitializationMode()
-            self.fmu.exitInitializationMode()
-        else:
-            self.set(**params)
-            self.fmu.enterInitializationMode(startTime=t0)
-            self.fmu.exitInitializationMode()
-
-    def step(self, t: float, h: float) -> None:
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-
-    def close(self) -> None:
-        with contextlib.suppress(FMICallException):   # not allowed in some states
-            self.fmu.terminate()
-        self.fmu.freeInstance()
-        shutil.rmtree(self.dir, ignore_errors=True)
-
-
 @pytest.fixture(params=["2", "3"])
-def filter_slave(request: pytest.FixtureRequest, filter_fmus: dict[str, str]) -> Iterator[Slave]:
-    s = Slave(filter_fmus[request.param], request.param)
+def filter_slave(request: pytest.FixtureRequest,
+                 filter_fmus: dict[str, str]) -> Iterator[Instance]:
+    s = Instance(filter_fmus[request.param], request.param, "CS")
     yield s
     s.close()
 
@@ -230,12 +166,12 @@ def test_sampled_model_validates(filter_fmus: dict[str, str]) -> None:
 
 
 @pytest.mark.parametrize("n_per_step", [1, 3])
-def test_cs_samples_at_t0_plus_k_ts(filter_slave: Slave, n_per_step: int) -> None:
+def test_cs_samples_at_t0_plus_k_ts(filter_slave: Instance, n_per_step: int) -> None:
     """DoStep(t, n Ts) runs the samples at t, ..., t + (n - 1) Ts with the input set before
     the call: after the j-th step the output is the closed form at k = n (j + 1) - 1."""
     a, ts, t0 = 0.8, 2e-3, 0.25
     s = filter_slave
-    s.init(t0, a=a, Ts=ts)
+    s.initialize(t0, a=a, Ts=ts)
     s.set(u=1.0)
     t = t0
     for j in range(10):
@@ -248,9 +184,9 @@ def test_cs_samples_at_t0_plus_k_ts(filter_slave: Slave, n_per_step: int) -> Non
         assert s.get("time") == pytest.approx(t, abs=1e-12)
 
 
-def test_cs_rejects_a_step_that_is_not_a_multiple(filter_slave: Slave) -> None:
+def test_cs_rejects_a_step_that_is_not_a_multiple(filter_slave: Instance) -> None:
     s = filter_slave
-    s.init(0.0, Ts=1e-3)
+    s.initialize(0.0, Ts=1e-3)
     s.step(0.0, 2e-3)   # a multiple: fine
     for h in (1.5e-3, 1e-3 * (1 + 1e-7), 0.4e-3):
         with pytest.raises(FMICallException):
@@ -261,9 +197,9 @@ def test_cs_rejects_a_step_that_is_not_a_multiple(filter_slave: Slave) -> None:
 
 
 def test_cs_rejection_message_names_ts_and_step(filter_fmus: dict[str, str]) -> None:
-    s = Slave(filter_fmus["3"], "3")
+    s = Instance(filter_fmus["3"], "3", "CS")
     try:
-        s.init(0.0, Ts=1e-3)
+        s.initialize(0.0, Ts=1e-3)
         with pytest.raises(FMICallException):
             s.step(0.0, 1.5e-3)
         text = " ".join(s.messages)
@@ -301,9 +237,9 @@ def test_me_announces_sample_instants_as_time_events(filter_fmus: dict[str, str]
             assert y == pytest.approx(float(closed_form(np.array(k), a)), rel=1e-12)
 
 
-def test_fmu_state_holds_the_model_memory(filter_slave: Slave) -> None:
+def test_fmu_state_holds_the_model_memory(filter_slave: Instance) -> None:
     s = filter_slave
-    s.init(0.0, a=0.5)
+    s.initialize(0.0, a=0.5)
     s.set(u=1.0)
     for j in range(3):
         s.step(j * 1e-3, 1e-3)
@@ -325,14 +261,14 @@ def test_fmu_state_holds_the_model_memory(filter_slave: Slave) -> None:
     s.fmu.freeFMUState(state)
 
 
-def test_reset_zeroes_the_memory(filter_slave: Slave) -> None:
+def test_reset_zeroes_the_memory(filter_slave: Instance) -> None:
     s = filter_slave
-    s.init(0.0, a=0.5)
+    s.initialize(0.0, a=0.5)
     s.set(u=1.0)
     s.step(0.0, 3e-3)
     assert s.get("n_samples") == 3
-    s.fmu.reset()
-    s.init(0.0, a=0.5)
+    s.reset()
+    s.initialize(0.0, a=0.5)
     assert s.get("n_samples") == 0 and s.get("y") == 0.0
 
 
@@ -382,17 +318,12 @@ def test_manifest_rules_of_sampled_models(tmp_path: Path) -> None:
 
 REPO = Path(__file__).resolve().parent.parent
 CONTROLLERS = sorted(p.parent.name for p in (REPO / "firmware/controllers").glob("*/manifest.toml"))
-FMU_DIR = REPO / "build" / "fmus"
-
-
-def controller_fmu(name: str, version: str) -> str:
-    return str(FMU_DIR / f"fmi{version}" / f"{name}.fmu")
 
 
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_controller_fmus_validate(name: str) -> None:
     for v in ("2", "3"):
-        assert validate_fmu(controller_fmu(name, v)) == [], (name, v)
+        assert validate_fmu(fmu_file(name, v)) == [], (name, v)
 
 
 def test_controller_fmus_compile_exactly_the_firmware_source_list() -> None:
@@ -403,7 +334,7 @@ def test_controller_fmus_compile_exactly_the_firmware_source_list() -> None:
     runtime = {"fmi2.c", "runtime.c", "integrator.c", "model_vars.c", "exo_adapter.c",
                "vsamc_adapter.c"}
     for name in CONTROLLERS:
-        with zipfile.ZipFile(controller_fmu(name, "2")) as zf:
+        with zipfile.ZipFile(fmu_file(name, "2")) as zf:
             root = ET.fromstring(zf.read("modelDescription.xml"))
         compiled = [f.get("name") for f in root.iter("File")
                     if f.get("name", "").endswith(".c")]
@@ -413,11 +344,11 @@ def test_controller_fmus_compile_exactly_the_firmware_source_list() -> None:
 
 
 def _closed_loop(name: str, version: str, gainset: int, n: int = 1500) -> np.ndarray:
-    plant = Slave(controller_fmu("ExoskeletonPlant", version), version)
-    ctl = Slave(controller_fmu(name, version), version)
+    plant = Instance("ExoskeletonPlant", version, "CS")
+    ctl = Instance(name, version, "CS")
     try:
-        plant.init(0.0, input_mode=2, theta_p=0.3, init_mode=1)
-        ctl.init(0.0, gainset_id=gainset)
+        plant.initialize(0.0, input_mode=2, theta_p=0.3, init_mode=1)
+        ctl.initialize(0.0, gainset_id=gainset)
         t, ts, rows = 0.0, 1e-3, []
         for k in range(n):
             ctl.set(arm_encoder_raw=plant.get("arm_encoder_raw"),
@@ -448,13 +379,13 @@ def test_closed_loop_with_the_plant_tracks_a_reference_step(gainset: int) -> Non
 
 @pytest.mark.parametrize("version", ["2", "3"])
 def test_controller_rejects_bad_steps_nan_and_out_of_range(version: str) -> None:
-    s = Slave(controller_fmu("GsLqrConstant", version), version)
+    s = Instance("GsLqrConstant", version, "CS")
     try:
         with pytest.raises(FMICallException):
             s.set(M_a=-0.1)                     # below its declared minimum
         with pytest.raises(FMICallException):
             s.set(gainset_id=7)                 # no such gain set
-        s.init(0.0, Ts=2e-3)
+        s.initialize(0.0, Ts=2e-3)
         with pytest.raises(FMICallException):
             s.set(arm_encoder_raw=float("nan"))
         with pytest.raises(FMICallException):
@@ -468,15 +399,14 @@ def test_controller_rejects_bad_steps_nan_and_out_of_range(version: str) -> None
 def test_controller_rejects_invalid_parameter_combination() -> None:
     """exo_params_validate through model_validate: Euler-free Tustin needs
     M_a + Ts B_a / 2 + Ts^2 G_a / 4 > 0; all zero is rejected with the library's message."""
-    s = Slave(controller_fmu("GsLqrConstant", "3"), "3")
+    s = Instance("GsLqrConstant", "3", "CS")
     try:
         s.set(M_a=0.0, B_a=0.0, G_a=0.0)
         with pytest.raises(FMICallException):
-            s.init(0.0)
+            s.initialize(0.0)
         assert any("admittance" in msg for msg in s.messages)
     finally:
-        s.fmu.freeInstance()
-        shutil.rmtree(s.dir, ignore_errors=True)
+        s.close()
 
 
 def test_admittance_reference_follows_the_discrete_filter() -> None:
@@ -486,9 +416,9 @@ def test_admittance_reference_follows_the_discrete_filter() -> None:
     from scipy import signal
 
     m_a, b_a, g_a, ts, tau = 0.06, 3.0, 1.0, 1e-3, 0.5
-    s = Slave(controller_fmu("GsLqrConstant", "2"), "2")
+    s = Instance("GsLqrConstant", "2", "CS")
     try:
-        s.init(0.0, input_units=1, M_a=m_a, B_a=b_a, G_a=g_a)
+        s.initialize(0.0, input_units=1, M_a=m_a, B_a=b_a, G_a=g_a)
         got = []
         for k in range(400):
             s.set(theta_p_in=0.0, theta_m_in=0.0, tau_act_in=tau)
@@ -510,7 +440,7 @@ def test_controller_runs_in_libcosim() -> None:
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    path = controller_fmu("GsLqrConstant", "2")
+    path = fmu_file("GsLqrConstant", "2")
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     ex = libcosim.CosimExecution.from_step_size(step_size=int(2e-3 * 1e9))  # 2 Ts
@@ -559,7 +489,7 @@ def test_deflection_monitor_limit_is_a_parameter(theta_d: float, limit: float,
                                                  faulted: bool) -> None:
     """theta_d_max (SAFETY_FAULT_DEFLECTION = 0x8) is an FMU parameter: a held VSM deflection
     theta_m/n - theta_p (Eq. 4.15) beyond it latches the fault, inside it does not."""
-    fmu = controller_fmu("PositionControl", "2")
+    fmu = fmu_file("PositionControl", "2")
     theta_p = 0.5
     res = simulate_fmu(fmu, stop_time=0.05, output_interval=1e-3,
                        start_values={"input_units": 1, "theta_d_max": limit,

@@ -354,7 +354,6 @@ def test_physically_invalid_parameters_rejected_with_the_variable_named(version:
             with pytest.raises(FMICallException):
                 inst.initialize()
             assert any(name in m for m in inst.messages), inst.messages
-            inst.initialized = False
 
 
 # ---- human arm --------------------------------------------------------------------------------
@@ -504,7 +503,6 @@ def test_coupler_full_pitch_outside_0_1_rejected(model: str) -> None:
         with pytest.raises(FMICallException):
             inst.initialize()
         assert any("mag_full_pitch" in m for m in inst.messages), inst.messages
-        inst.initialized = False
     for value in (-0.5, 1.5):
         with pytest.raises(FMICallException), instance(
                 model, "2", "ME", params={"mag_full_pitch": value, **extra}, initialize=False):

@@ -17,28 +17,21 @@ equations, re-derived here with the joint manifest's parameter values (Eqs. 6-12
 
 from __future__ import annotations
 
-import contextlib
 import math
-import shutil
 import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
+from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Slave,
-)
-from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 from scipy.optimize import brentq
 
-from tests.fmi_helpers import fmi2_callbacks
+from tests.fmi_helpers import Instance, fmu_file
 
 REPO = Path(__file__).resolve().parent.parent
-FMU_DIR = REPO / "build" / "fmus"
 CONTROLLERS = ["VsamcEsp", "VsamcImpedance"]
 TS = 1e-3
 Q_STEP = math.pi / 18          # VSA-MC step task and trajectory amplitude
@@ -102,77 +95,9 @@ def quintic(t: float, t0: float = 0.05, T: float = 1.0, h: float = Q_STEP) -> tu
             h * (60 * s - 180 * s**2 + 120 * s**3) / T**2)
 
 
-def fmu(name: str, version: str) -> str:
-    return str(FMU_DIR / f"fmi{version}" / f"{name}.fmu")
-
-
-class Slave:
-    """A Co-Simulation instance through FMPy's low-level classes, with batched Real access."""
-
-    def __init__(self, name: str, version: str) -> None:
-        path = fmu(name, version)
-        self.md = read_model_description(path)
-        self.dir = extract(path)
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.type = {v.name: v.type for v in self.md.modelVariables}
-        self.messages: list[str] = []
-        self.v = version
-        args = {"guid": self.md.guid, "unzipDirectory": self.dir, "instanceName": name,
-                "modelIdentifier": self.md.coSimulation.modelIdentifier}
-        if version == "2":
-            self.fmu = FMU2Slave(**args)
-            self.fmu.instantiate(loggingOn=False, callbacks=fmi2_callbacks(self.messages))
-            self.fmu.fmiCallLogger = None
-            self._set_r, self._get_r = self.fmu.setReal, self.fmu.getReal
-            self._set_i, self._get_i = self.fmu.setInteger, self.fmu.getInteger
-        else:
-            self.fmu = FMU3Slave(**args)
-            self.fmu.instantiate(loggingOn=True, logMessage=self._log3)
-            self._set_r, self._get_r = self.fmu.setFloat64, self.fmu.getFloat64
-            self._set_i, self._get_i = self.fmu.setInt32, self.fmu.getInt32
-
-    def _log3(self, env: object, status: int, cat: bytes, msg: bytes) -> None:
-        self.messages.append(msg.decode())
-
-    def set(self, **values: float | bool) -> None:
-        for name, x in values.items():
-            t, vr = self.type[name], [self.vr[name]]
-            if t in ("Real", "Float64"):
-                self._set_r(vr, [float(x)])
-            elif t in ("Integer", "Int32"):
-                self._set_i(vr, [int(x)])
-            else:
-                self.fmu.setBoolean(vr, [bool(x)])
-
-    def set_reals(self, names: list[str], values: list[float]) -> None:
-        self._set_r([self.vr[n] for n in names], values)
-
-    def reals(self, *names: str) -> list[float]:
-        return list(self._get_r([self.vr[n] for n in names]))
-
-    def get(self, name: str) -> float:
-        t, vr = self.type[name], [self.vr[name]]
-        if t in ("Real", "Float64"):
-            return float(self._get_r(vr)[0])
-        if t in ("Integer", "Int32"):
-            return float(self._get_i(vr)[0])
-        return float(self.fmu.getBoolean(vr)[0])
-
-    def init(self, **params: float | bool) -> None:
-        if self.v == "2":
-            self.fmu.setupExperiment(startTime=0.0)
-            self.set(**params)
-            self.fmu.enterInitializationMode()
-        else:
-            self.set(**params)
-            self.fmu.enterInitializationMode(startTime=0.0)
-        self.fmu.exitInitializationMode()
-
-    def close(self) -> None:
-        with contextlib.suppress(FMICallException):
-            self.fmu.terminate()
-        self.fmu.freeInstance()
-        shutil.rmtree(self.dir, ignore_errors=True)
+def slave(name: str, version: str) -> Instance:
+    """A Co-Simulation instance of a project FMU, named after it."""
+    return Instance(name, version, "CS", name=name)
 
 
 MEAS = ["q", "dq", "theta", "dtheta", "sigma", "dsigma"]
@@ -185,21 +110,21 @@ def closed_loop(name: str, version: str, t_end: float,
                 tau_ext: Callable[[float], float] = lambda t: 0.0,
                 **params: float | bool) -> dict[str, np.ndarray]:
     """Controller FMU + MagneticVSAJoint FMU, 1 ms loop; refs(t) = (q_d, dq_d, ddq_d, S_d)."""
-    ctl, joint = Slave(name, version), Slave("MagneticVSAJoint", version)
+    ctl, joint = slave(name, version), slave("MagneticVSAJoint", version)
     try:
-        ctl.init(**params)
-        joint.init()
+        ctl.initialize(**params)
+        joint.initialize()
         rows = []
         for k in range(round(t_end / TS)):
             t = k * TS
             meas = joint.reals(*MEAS)
             q_d, dq_d, ddq_d, S_d = refs(t)
             ctl.set_reals(MEAS + ["q_d", "dq_d", "ddq_d", "S_d"], meas + [q_d, dq_d, ddq_d, S_d])
-            ctl.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=TS)
+            ctl.step(t, TS)
             tau_m, tau_sigma, phi_eq, sigma_d, q_ref, s_0 = ctl.reals(
                 "tau_m", "tau_sigma", "phi_equiv", "sigma_d", "q_ref", "S_0")
             joint.set_reals(["tau_m", "tau_sigma", "tau_ext"], [tau_m, tau_sigma, tau_ext(t)])
-            joint.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=TS)
+            joint.step(t, TS)
             rows.append((t, meas[0], meas[2], meas[4], tau_m, tau_sigma, ctl.get("faults"),
                          ctl.get("enable"), joint.get("slip_count"), phi_eq, sigma_d,
                          joint.get("delta"), joint.get("tau_max"), q_ref, s_0, ctl.get("status")))
@@ -238,7 +163,7 @@ def check_regulated(row: dict[str, float], q_d: float, delta: float, tol_q: floa
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_vsamc_fmus_validate(name: str) -> None:
     for v in ("2", "3"):
-        assert validate_fmu(fmu(name, v)) == [], (name, v)
+        assert validate_fmu(fmu_file(name, v)) == [], (name, v)
 
 
 def test_joint_parameters_agree_with_the_joint_fmu() -> None:
@@ -247,9 +172,10 @@ def test_joint_parameters_agree_with_the_joint_fmu() -> None:
     shared = {"mag_n_poles", "mag_tau_max_a", "mag_gap_A", "delta_max", "M_link", "m_link",
               "l_link", "g", "B_motor", "B_sigma", "r_sigma", "mag_a", "mag_b", "mag_c", "mag_d",
               "mag_full_pitch"}
-    joint = {v.name: v for v in read_model_description(fmu("MagneticVSAJoint", "3")).modelVariables}
+    joint = {v.name: v
+             for v in read_model_description(fmu_file("MagneticVSAJoint", "3")).modelVariables}
     for name in CONTROLLERS:
-        ctl = {v.name: v for v in read_model_description(fmu(name, "3")).modelVariables}
+        ctl = {v.name: v for v in read_model_description(fmu_file(name, "3")).modelVariables}
         params = {n for n, v in ctl.items() if v.causality == "parameter"}
         common = {n for n in params & set(joint) if joint[n].causality == "parameter"
                   and not n.startswith("cs_")}    # the runtime's own solver parameters
@@ -280,14 +206,14 @@ def test_gain_starts_are_the_library_defaults() -> None:
            "tau_sigma_max": p.tau_sigma_max, "B_sigma": p.B_sigma, "M_link": p.M,
            "B_motor": p.B, "mag_tau_max_a": p.tau_max_A, "mag_gap_A": p.gap_A,
            "delta_max": p.delta_max, "r_sigma": p.r_sigma, "mag_n_poles": p.n_poles}
-    md = {v.name: v for v in read_model_description(fmu("VsamcEsp", "2")).modelVariables}
+    md = {v.name: v for v in read_model_description(fmu_file("VsamcEsp", "2")).modelVariables}
     for n, value in lib.items():
         assert float(np.float32(md[n].start)) == pytest.approx(value, rel=1e-7), n
     assert float(md["m_link"].start) * float(md["g"].start) * float(md["l_link"].start) \
         == pytest.approx(p.mgl, rel=1e-6)
     assert p.traj_mode == int(md["traj_mode"].start) and p.stiffness_control == 1
     for name, mode in (("VsamcEsp", 1), ("VsamcImpedance", 2)):
-        cfg = next(v for v in read_model_description(fmu(name, "3")).modelVariables
+        cfg = next(v for v in read_model_description(fmu_file(name, "3")).modelVariables
                    if v.name == "configuration")
         assert int(cfg.start) == mode
 
@@ -377,16 +303,16 @@ def test_air_gap_reference() -> None:
     """stiffness_ref 1: the gap set point itself (the paper's tests regulate the gap, Fig. 17);
     beyond the screw travel it is clamped and flagged (status 0x0010)."""
     for gap, expected, flag in ((2e-3, 2e-3, 0), (5e-3, DMAX, 0x10)):
-        ctl, joint = Slave("VsamcEsp", "3"), Slave("MagneticVSAJoint", "3")
+        ctl, joint = slave("VsamcEsp", "3"), slave("MagneticVSAJoint", "3")
         try:
-            ctl.init(stiffness_ref=1)
-            joint.init()
+            ctl.initialize(stiffness_ref=1)
+            joint.initialize()
             for k in range(600):
                 meas = joint.reals(*MEAS)
                 ctl.set_reals(MEAS + ["delta_d_in"], meas + [gap])
-                ctl.fmu.doStep(currentCommunicationPoint=k * TS, communicationStepSize=TS)
+                ctl.step(k * TS, TS)
                 joint.set_reals(["tau_m", "tau_sigma"], ctl.reals("tau_m", "tau_sigma"))
-                joint.fmu.doStep(currentCommunicationPoint=k * TS, communicationStepSize=TS)
+                joint.step(k * TS, TS)
             assert ctl.get("delta_d") == pytest.approx(expected, rel=1e-5)
             assert joint.get("delta") == pytest.approx(expected, rel=1e-3)
             assert ctl.get("S_0") == pytest.approx(S0(joint.get("delta")), rel=1e-3)
@@ -402,45 +328,45 @@ def test_air_gap_reference() -> None:
 
 
 @pytest.fixture(params=["2", "3"])
-def esp(request: pytest.FixtureRequest) -> Iterator[Slave]:
-    s = Slave("VsamcEsp", request.param)
+def esp(request: pytest.FixtureRequest) -> Iterator[Instance]:
+    s = slave("VsamcEsp", request.param)
     yield s
     s.close()
 
 
-def test_push_through_is_a_latched_fault(esp: Slave) -> None:
+def test_push_through_is_a_latched_fault(esp: Instance) -> None:
     """A deflection beyond 100 % (n phi/(2 pi) > 1, Eq. 8: the coupler slips) puts the outputs in
     the safe state and stays latched."""
-    esp.init()
+    esp.initialize()
     esp.set(theta=0.05, q_d=0.05)
-    esp.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=TS)
+    esp.step(0.0, TS)
     assert esp.get("enable") == 1 and esp.get("faults") == 0
     esp.set(theta=1.05 * 2 * math.pi / NP)
-    esp.fmu.doStep(currentCommunicationPoint=TS, communicationStepSize=TS)
+    esp.step(TS, TS)
     assert int(esp.get("faults")) & 0x0200
     assert esp.get("enable") == 0 and esp.get("tau_m") == 0.0 and esp.get("tau_sigma") == 0.0
     assert esp.get("phi_equiv") == pytest.approx(1.05, rel=1e-5)
     esp.set(theta=0.0)
-    esp.fmu.doStep(currentCommunicationPoint=2 * TS, communicationStepSize=TS)
+    esp.step(2 * TS, TS)
     assert esp.get("enable") == 0 and int(esp.get("faults")) & 0x0200
 
 
-def test_rejects_nan_inputs_bad_steps_and_out_of_range(esp: Slave) -> None:
+def test_rejects_nan_inputs_bad_steps_and_out_of_range(esp: Instance) -> None:
     with pytest.raises(FMICallException):
         esp.set(Ts=0.5)                  # above its maximum 0.1 s
     with pytest.raises(FMICallException):
         esp.set(traj_mode=2)             # no such trajectory mode
     with pytest.raises(FMICallException):
         esp.set(K_p=-1.0)
-    esp.init(Ts=2e-3)
+    esp.initialize(Ts=2e-3)
     for bad in (float("nan"), float("inf")):
         with pytest.raises(FMICallException):
             esp.set(q=bad)
         with pytest.raises(FMICallException):
             esp.set(S_d=bad)
     with pytest.raises(FMICallException):
-        esp.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)   # Ts / 2
-    esp.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=6e-3)
+        esp.step(0.0, 1e-3)   # Ts / 2
+    esp.step(0.0, 6e-3)
     assert esp.get("time") == pytest.approx(6e-3)
     assert esp.get("enable") == 1 and esp.get("faults") == 0
 
@@ -458,15 +384,14 @@ def test_rejects_nan_inputs_bad_steps_and_out_of_range(esp: Slave) -> None:
 ])
 @pytest.mark.parametrize("version", ["2", "3"])
 def test_rejects_invalid_parameters(params: dict[str, float], words: str, version: str) -> None:
-    s = Slave("VsamcImpedance", version)
+    s = slave("VsamcImpedance", version)
     try:
         s.set(**params)
         with pytest.raises(FMICallException):
-            s.init()
+            s.initialize()
         assert any(words in msg for msg in s.messages), s.messages
     finally:
-        s.fmu.freeInstance()
-        shutil.rmtree(s.dir, ignore_errors=True)
+        s.close()
 
 
 # ---------------------------------------------------------------------------------------
@@ -482,12 +407,14 @@ def test_closed_loop_in_libcosim() -> None:
     from libcosimpy.CosimSlave import CosimLocalSlave
 
     ex = libcosim.CosimExecution.from_step_size(step_size=int(TS * 1e9))
-    ci = ex.add_local_slave(CosimLocalSlave(fmu_path=fmu("VsamcEsp", "2"), instance_name="ctl"))
-    ji = ex.add_local_slave(CosimLocalSlave(fmu_path=fmu("MagneticVSAJoint", "2"),
+    ci = ex.add_local_slave(CosimLocalSlave(fmu_path=fmu_file("VsamcEsp", "2"),
+                                            instance_name="ctl"))
+    ji = ex.add_local_slave(CosimLocalSlave(fmu_path=fmu_file("MagneticVSAJoint", "2"),
                                             instance_name="joint"))
-    cvr = {v.name: v.valueReference for v in read_model_description(fmu("VsamcEsp", "2")).modelVariables}
+    cvr = {v.name: v.valueReference
+           for v in read_model_description(fmu_file("VsamcEsp", "2")).modelVariables}
     jvr = {v.name: v.valueReference
-           for v in read_model_description(fmu("MagneticVSAJoint", "2")).modelVariables}
+           for v in read_model_description(fmu_file("MagneticVSAJoint", "2")).modelVariables}
     for n in MEAS:
         assert ex.connect_real_variables(ji, jvr[n], ci, cvr[n]) == 0     # 0: success
     for n in ("tau_m", "tau_sigma"):
@@ -508,11 +435,12 @@ def test_closed_loop_in_libcosim() -> None:
     assert a[-1, 1] == pytest.approx(gap_for(500.0) * RS, rel=1e-2)
     assert np.max(a[:, 0]) < Q_STEP * 1.005
     # FMPy runs the controller alone on a fixed input: the same as libcosim's controller
-    res = simulate_fmu(fmu("VsamcEsp", "2"), fmi_type="CoSimulation", stop_time=0.01,
+    res = simulate_fmu(fmu_file("VsamcEsp", "2"), fmi_type="CoSimulation", stop_time=0.01,
                        step_size=TS, output_interval=TS,
                        start_values={"q_d": Q_STEP, "S_d": 500.0})
     ex2 = libcosim.CosimExecution.from_step_size(step_size=int(TS * 1e9))
-    c2 = ex2.add_local_slave(CosimLocalSlave(fmu_path=fmu("VsamcEsp", "2"), instance_name="c"))
+    c2 = ex2.add_local_slave(CosimLocalSlave(fmu_path=fmu_file("VsamcEsp", "2"),
+                                             instance_name="c"))
     ex2.real_initial_value(c2, cvr["q_d"], Q_STEP)
     ex2.real_initial_value(c2, cvr["S_d"], 500.0)
     obs2 = CosimObserver.create_last_value()
@@ -534,11 +462,11 @@ def test_controller_model_follows_the_full_pitch_convention(name: str) -> None:
     Eq. 8's x = n phi / (2 pi f) and Eq. 11's S_0 = tau_max c n / (2 pi f), re-derived for
     f = 1 (as printed) and f = 0.5 (half a pitch) at a motor-side deflection of 0.05 rad."""
     for f in (1.0, 0.5):
-        ctl = Slave(name, "3")
+        ctl = slave(name, "3")
         try:
-            ctl.init(mag_full_pitch=f)
+            ctl.initialize(mag_full_pitch=f)
             ctl.set_reals(MEAS, [0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
-            ctl.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=TS)
+            ctl.step(0.0, TS)
             assert ctl.get("phi_equiv") == pytest.approx(NP * 0.05 / (2 * math.pi * f), rel=1e-5)
             assert ctl.get("S_0") == pytest.approx(TMAX_A * 1.5 * NP / (2 * math.pi * f), rel=1e-5)
         finally:
