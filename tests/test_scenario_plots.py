@@ -9,8 +9,7 @@ import matplotlib
 import numpy as np
 import pytest
 
-from orchestrator.scenarios.definition import MetricSpec, Scenario
-from orchestrator.scenarios.definition import check_plot
+from orchestrator.scenarios.definition import MetricSpec, Scenario, check_plot
 from orchestrator.scenarios.plots import fault_latch, scenario_figures, split_curves
 
 
