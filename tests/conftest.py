@@ -1,8 +1,18 @@
-"""Session set-up: build every model FMU once (incremental, so cheap when up to date)."""
+"""Session set-up and the fixtures several test modules share.
+
+- every model FMU is built once per session (incremental, so cheap when up to date);
+- ``build_test_fmus``: test models written by a test module (tests/models.py) built with
+  codegen into a fresh temporary directory.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from pathlib import Path
+
 import pytest
+
+from tests.models import BuildTestFmus, build_models
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -10,3 +20,15 @@ def built_fmus() -> list:
     from codegen.build import build_fmus
 
     return build_fmus(None)
+
+
+@pytest.fixture(scope="session")
+def build_test_fmus(tmp_path_factory: pytest.TempPathFactory) -> BuildTestFmus:
+    """``build_test_fmus(label, {model: {file name: text}})`` writes the models (each with its
+    ``manifest.toml``) into a new temporary directory named after ``label``, builds them and
+    returns {model: {"2": FMI 2.0 FMU path, "3": FMI 3.0 FMU path}}."""
+    def build(label: str, sources: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, Path]]:
+        return build_models(tmp_path_factory.mktemp(label), sources)
+
+    return build
+

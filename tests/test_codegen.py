@@ -1,7 +1,7 @@
 """codegen: manifest rules, units, generated XML and C glue, FMU build (tests/test_codegen.py).
 
-The reference model is a damped oscillator written here (manifest + C) in a temporary
-directory; its expected XML structure and its trajectory are derived independently (FMI
+The reference model is a damped oscillator (manifest + C, tests/models.py) written into a
+temporary directory; its expected XML structure and its trajectory are derived independently (FMI
 rules, analytic solution), never from codegen's own output.
 """
 
@@ -36,111 +36,17 @@ from codegen.build import (
 )
 from codegen.manifest import ManifestError, load_manifest
 from codegen.model_description import fmi2_model_description, fmi3_model_description
+from tests.models import (
+    OSC_C,
+    OSC_MODEL,
+    osc_variables,
+    toml_value,
+    write_manifest,
+    write_oscillator,
+)
 
 # ---------------------------------------------------------------------------------------
-# a tiny TOML writer (the manifests of the tests are built as Python data)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
-    raise TypeError(value)
-
-
-def write_manifest(directory: Path, model: dict[str, Any], variables: list[dict[str, Any]]) -> Path:
-    lines = ["[model]"] + [f"{k} = {_toml_value(v)}" for k, v in model.items()]
-    for var in variables:
-        lines += ["", "[[variables]]"] + [f"{k} = {_toml_value(v)}" for k, v in var.items()]
-    path = directory / "manifest.toml"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
-# ---------------------------------------------------------------------------------------
-# the reference model: m x'' + d x' + k x = F, zero crossings of x counted as events
-
-OSC_C = r"""
-#include <math.h>
-#include <stdio.h>
-#include "model_vars.h"
-
-void model_initialize(ModelData *m)
-{
-    m->r[R_omega0] = sqrt(m->r[R_k] / m->r[R_mass]);
-}
-
-int model_validate(const ModelData *m, char *msg, size_t len)
-{
-    if (!(m->r[R_mass] > 0.0)) {
-        snprintf(msg, len, "mass = %g: must be positive", m->r[R_mass]);
-        return 1;
-    }
-    return 0;
-}
-
-void model_evaluate(ModelData *m)
-{
-    m->r[R_der_x] = m->r[R_v];
-    m->r[R_der_v] = (m->r[R_F] - m->r[R_d] * m->r[R_v] - m->r[R_k] * m->r[R_x]) / m->r[R_mass];
-    m->r[R_crossing] = m->r[R_x];
-}
-
-bool model_event_update(ModelData *m)
-{
-    bool now = m->r[R_x] > 0.0;
-    if (now != m->b[B_positive]) {
-        m->b[B_positive] = now;
-        m->i[I_n_cross] += 1;
-    }
-    return false;
-}
-"""
-
-OSC_MODEL: dict[str, Any] = {
-    "name": "CgOscillator",
-    "description": "Damped oscillator m x'' + d x' + k x = F <test> & \"quotes\"",
-    "sources": ["model.c"],
-    "default_experiment": {"start": 0.0, "stop": 5.0, "step": 1e-3, "tolerance": 1e-6},
-}
-
-
-def osc_variables() -> list[dict[str, Any]]:
-    def real(name: str, causality: str, unit: str, description: str, **kw: Any) -> dict:
-        return {"name": name, "type": "Real", "causality": causality,
-                "variability": kw.pop("variability", "continuous"), "unit": unit,
-                "description": description, **kw}
-
-    return [
-        real("x", "output", "m", "Position x", start=1.0, state=True),
-        real("v", "local", "m/s", "Velocity v", start=0.0, state=True),
-        real("der_x", "local", "m/s", "dx/dt", derivative_of="x"),
-        real("der_v", "local", "m/s2", "dv/dt", derivative_of="v"),
-        real("k", "parameter", "N/m", "Stiffness k", variability="fixed", start=4.0, min=0.0),
-        real("d", "parameter", "N.s/m", "Damping d", variability="tunable", start=0.4, min=0.0),
-        real("mass", "parameter", "kg", "Mass", variability="fixed", start=1.0, min=1e-9),
-        real("F", "input", "N", "External force", start=0.0),
-        real("omega0", "calculatedParameter", "rad/s", "Natural frequency sqrt(k/mass)",
-             variability="fixed"),
-        real("crossing", "local", "m", "Event indicator (x)", event_indicator=True),
-        {"name": "n_cross", "type": "Integer", "causality": "output", "variability": "discrete",
-         "start": 0, "description": "Number of zero crossings of x"},
-        {"name": "positive", "type": "Boolean", "causality": "output",
-         "variability": "discrete", "start": True, "description": "x > 0"},
-    ]
-
-
-def write_oscillator(directory: Path, c_source: str = OSC_C) -> Path:
-    directory.mkdir(parents=True, exist_ok=True)
-    (directory / "model.c").write_text(c_source, encoding="utf-8")
-    return write_manifest(directory, OSC_MODEL, osc_variables())
+# the reference model (tests/models.py): m x'' + d x' + k x = F
 
 
 @pytest.fixture
@@ -294,7 +200,7 @@ def test_instantiation_token_follows_manifest_content(tmp_path: Path) -> None:
 def write_variables(path: Path, variables: list[dict[str, Any]], header: str = "") -> Path:
     lines = [header] if header else []
     for var in variables:
-        lines += ["", "[[variables]]"] + [f"{k} = {_toml_value(v)}" for k, v in var.items()]
+        lines += ["", "[[variables]]"] + [f"{k} = {toml_value(v)}" for k, v in var.items()]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from tests import control_lib as cl
-from tests.test_control_components import APPENDIX_B_PRINTED, appendix_b_polynomial
+from tests.reference import APPENDIX_B_PRINTED, appendix_b_polynomial
 
 lib = cl.load()
 N = 270.0

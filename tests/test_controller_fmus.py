@@ -23,9 +23,9 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from codegen.build import build_fmus
 from codegen.manifest import ManifestError, load_manifest
 from tests.fmi_helpers import Instance, fmu_file
+from tests.models import BuildTestFmus
 
 # ---------------------------------------------------------------------------------------
 # part 1: a sampled test model
@@ -136,15 +136,10 @@ void model_sample(ModelData *m)
 
 
 @pytest.fixture(scope="module")
-def filter_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    root = tmp_path_factory.mktemp("sampled")
-    src = root / "SampledFilter"
-    src.mkdir()
-    (src / "manifest.toml").write_text(FILTER_MANIFEST)
-    (src / "filter_memory.h").write_text(FILTER_HEADER)
-    (src / "model.c").write_text(FILTER_C)
-    paths = build_fmus([str(src / "manifest.toml")], out=root / "build")
-    return {p.parent.name[-1]: str(p) for p in paths}
+def filter_fmus(build_test_fmus: BuildTestFmus) -> dict[str, str]:
+    built = build_test_fmus("sampled", {"SampledFilter": {
+        "manifest.toml": FILTER_MANIFEST, "filter_memory.h": FILTER_HEADER, "model.c": FILTER_C}})
+    return {version: str(path) for version, path in built["SampledFilter"].items()}
 
 
 def closed_form(k: np.ndarray, a: float, u: float = 1.0) -> np.ndarray:

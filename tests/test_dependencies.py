@@ -23,7 +23,7 @@ from codegen.manifest import ManifestError, load_manifest
 from codegen.model_description import fmi2_model_description, fmi3_model_description
 from tests.cases import EXCITE
 from tests.fmi_helpers import instance
-from tests.test_codegen import OSC_MODEL, osc_variables, write_manifest, write_oscillator
+from tests.models import OSC_MODEL, osc_variables, write_manifest, write_oscillator
 
 MODELS = ("ExoskeletonPlant", "HumanArm", "VSM", "MagneticVSAJoint")
 

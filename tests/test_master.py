@@ -20,97 +20,39 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from codegen.build import build_fmus
 from orchestrator.cosim.master import MasterError, simulate
 from orchestrator.cosim.signals import NoiseSpec, band_limited_noise, signal_table
 from orchestrator.cosim.system import SystemDescriptionError, build_system
 from tests.fmi_helpers import instance
-from tests.test_codegen import write_manifest
-
-LIN_C = r"""
-#include "model_vars.h"
-
-void model_initialize(ModelData *m) { (void)m; }
-
-int model_validate(const ModelData *m, char *msg, size_t len)
-{
-    (void)m; (void)msg; (void)len;
-    return 0;
-}
-
-void model_evaluate(ModelData *m)
-{
-    m->r[R_der_x] = -m->r[R_a] * m->r[R_x] + m->r[R_b] * m->r[R_u];
-    m->r[R_y] = m->r[R_x] + m->r[R_d] * m->r[R_u];
-}
-
-bool model_event_update(ModelData *m)
-{
-    model_evaluate(m);
-    return false;
-}
-"""
-
-GAIN_C = r"""
-#include "model_vars.h"
-
-void model_initialize(ModelData *m) { (void)m; }
-
-int model_validate(const ModelData *m, char *msg, size_t len)
-{
-    (void)m; (void)msg; (void)len;
-    return 0;
-}
-
-void model_evaluate(ModelData *m) { m->r[R_u] = -m->r[R_K] * (m->r[R_meas] - m->r[R_ref]); }
-
-bool model_event_update(ModelData *m)
-{
-    model_evaluate(m);
-    return false;
-}
-"""
-
-
-def _real(name: str, causality: str, description: str, **kw: Any) -> dict[str, Any]:
-    return {"name": name, "type": "Real", "causality": causality,
-            "variability": kw.pop("variability", "continuous"), "unit": "1",
-            "description": description, **kw}
+from tests.models import GAIN_C, LIN_C, BuildTestFmus, manifest_text, real_var
 
 
 @pytest.fixture(scope="module")
-def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def test_fmus(build_test_fmus: BuildTestFmus) -> dict[str, Path]:
     """MsLin: x' = -a x + b u, y = x + d u (y depends on x and u); MsGain: u = -K (meas - ref)."""
-    root = tmp_path_factory.mktemp("master_fmus")
-    lin = root / "MsLin"
-    lin.mkdir()
-    (lin / "model.c").write_text(LIN_C)
-    write_manifest(lin, {"name": "MsLin", "description": "x' = -a x + b u (test)",
+    lin = manifest_text({"name": "MsLin", "description": "x' = -a x + b u (test)",
                          "sources": ["model.c"]}, [
-        _real("x", "output", "state x", start=1.0, state=True),
-        _real("der_x", "local", "dx/dt", derivative_of="x"),
-        _real("a", "parameter", "decay rate", variability="fixed", start=1.0),
-        _real("b", "parameter", "input gain", variability="fixed", start=1.0),
-        _real("d", "parameter", "feedthrough gain", variability="fixed", start=0.0),
-        _real("u", "input", "input u", start=0.0),
-        _real("y", "output", "x + d u", dependencies=["x", "u"]),
+        real_var("x", "output", "state x", start=1.0, state=True),
+        real_var("der_x", "local", "dx/dt", derivative_of="x"),
+        real_var("a", "parameter", "decay rate", variability="fixed", start=1.0),
+        real_var("b", "parameter", "input gain", variability="fixed", start=1.0),
+        real_var("d", "parameter", "feedthrough gain", variability="fixed", start=0.0),
+        real_var("u", "input", "input u", start=0.0),
+        real_var("y", "output", "x + d u", dependencies=["x", "u"]),
     ])
-    gain = root / "MsGain"
-    gain.mkdir()
-    (gain / "model.c").write_text(GAIN_C)
-    write_manifest(gain, {"name": "MsGain", "description": "proportional controller (test)",
+    gain = manifest_text({"name": "MsGain", "description": "proportional controller (test)",
                           "sources": ["model.c"]}, [
-        _real("K", "parameter", "gain", variability="fixed", start=1.0),
-        _real("ref", "parameter", "reference", variability="tunable", start=0.0),
-        _real("meas", "input", "measurement", start=0.0),
-        _real("u", "output", "-K (meas - ref)", dependencies=["meas"]),
+        real_var("K", "parameter", "gain", variability="fixed", start=1.0),
+        real_var("ref", "parameter", "reference", variability="tunable", start=0.0),
+        real_var("meas", "input", "measurement", start=0.0),
+        real_var("u", "output", "-K (meas - ref)", dependencies=["meas"]),
     ])
-    out = root / "build"
-    build_fmus([str(lin / "manifest.toml"), str(gain / "manifest.toml")], out=out)
-    return {"MsLin": out / "fmus" / "fmi2" / "MsLin.fmu",
-            "MsGain": out / "fmus" / "fmi2" / "MsGain.fmu",
-            "MsLin3": out / "fmus" / "fmi3" / "MsLin.fmu",
-            "MsGain3": out / "fmus" / "fmi3" / "MsGain.fmu"}
+    fmus = build_test_fmus("master_fmus", {"MsLin": {"model.c": LIN_C, "manifest.toml": lin},
+                                           "MsGain": {"model.c": GAIN_C, "manifest.toml": gain}})
+    return {"MsLin": fmus["MsLin"]["2"],
+            "MsGain": fmus["MsGain"]["2"],
+            "MsLin3": fmus["MsLin"]["3"],
+            "MsGain3": fmus["MsGain"]["3"]}
 
 
 SOLVERS = ["cvode", "ros34pw2", "ros23"]

@@ -12,7 +12,7 @@
   Rosenbrock-W solvers no event iteration after a sample that changed only continuous
   inputs.
 
-Test FMUs are built here with codegen (as in tests/test_master.py).
+Test FMUs are built here with codegen (tests/models.py, as in tests/test_master.py).
 """
 
 from __future__ import annotations
@@ -25,11 +25,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from codegen.build import build_fmus
 from orchestrator.cosim.master import ALL_OPTIONS, OPTIONS, simulate
 from orchestrator.cosim.system import SystemDescriptionError, build_system
-from tests.test_codegen import write_manifest
-from tests.test_master import GAIN_C, LIN_C, _real
+from tests.models import GAIN_C, LIN_C, BuildTestFmus, manifest_text, real_var
 
 BIAS_C = r"""
 #include "model_vars.h"
@@ -57,46 +55,40 @@ bool model_event_update(ModelData *m)
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def fmus(build_test_fmus: BuildTestFmus) -> dict[str, Path]:
     """EvBias: x' = -a x + c (c tunable, a fixed); EvLin: x' = -a x + b u;
     EvGain: u = -K (meas - ref) (ref tunable)."""
-    root = tmp_path_factory.mktemp("event_fmus")
     specs = {
         "EvBias": (BIAS_C, "x' = -a x + c (test)", [
-            _real("x", "output", "state x", start=1.0, state=True),
-            _real("der_x", "local", "dx/dt", derivative_of="x"),
-            _real("a", "parameter", "decay rate", variability="fixed", start=1.0),
-            _real("c", "parameter", "bias", variability="tunable", start=0.0),
-            _real("u", "input", "unused input", start=0.0),
-            _real("y", "output", "x", dependencies=["x"]),
+            real_var("x", "output", "state x", start=1.0, state=True),
+            real_var("der_x", "local", "dx/dt", derivative_of="x"),
+            real_var("a", "parameter", "decay rate", variability="fixed", start=1.0),
+            real_var("c", "parameter", "bias", variability="tunable", start=0.0),
+            real_var("u", "input", "unused input", start=0.0),
+            real_var("y", "output", "x", dependencies=["x"]),
         ]),
         "EvLin": (LIN_C, "x' = -a x + b u (test)", [
-            _real("x", "output", "state x", start=1.0, state=True),
-            _real("der_x", "local", "dx/dt", derivative_of="x"),
-            _real("a", "parameter", "decay rate", variability="fixed", start=1.0),
-            _real("b", "parameter", "input gain", variability="fixed", start=1.0),
-            _real("d", "parameter", "feedthrough gain", variability="fixed", start=0.0),
-            _real("u", "input", "input u", start=0.0),
-            _real("y", "output", "x + d u", dependencies=["x", "u"]),
+            real_var("x", "output", "state x", start=1.0, state=True),
+            real_var("der_x", "local", "dx/dt", derivative_of="x"),
+            real_var("a", "parameter", "decay rate", variability="fixed", start=1.0),
+            real_var("b", "parameter", "input gain", variability="fixed", start=1.0),
+            real_var("d", "parameter", "feedthrough gain", variability="fixed", start=0.0),
+            real_var("u", "input", "input u", start=0.0),
+            real_var("y", "output", "x + d u", dependencies=["x", "u"]),
         ]),
         "EvGain": (GAIN_C, "proportional controller (test)", [
-            _real("K", "parameter", "gain", variability="fixed", start=1.0),
-            _real("ref", "parameter", "reference", variability="tunable", start=0.0),
-            _real("meas", "input", "measurement", start=0.0),
-            _real("u", "output", "-K (meas - ref)", dependencies=["meas"]),
+            real_var("K", "parameter", "gain", variability="fixed", start=1.0),
+            real_var("ref", "parameter", "reference", variability="tunable", start=0.0),
+            real_var("meas", "input", "measurement", start=0.0),
+            real_var("u", "output", "-K (meas - ref)", dependencies=["meas"]),
         ]),
     }
-    manifests = []
-    for name, (code, desc, variables) in specs.items():
-        d = root / name
-        d.mkdir()
-        (d / "model.c").write_text(code)
-        write_manifest(d, {"name": name, "description": desc, "sources": ["model.c"]},
-                       variables)
-        manifests.append(str(d / "manifest.toml"))
-    out = root / "build"
-    build_fmus(manifests, out=out)
-    return {name: out / "fmus" / "fmi2" / f"{name}.fmu" for name in specs}
+    built = build_test_fmus("event_fmus", {
+        name: {"model.c": code,
+               "manifest.toml": manifest_text({"name": name, "description": desc,
+                                               "sources": ["model.c"]}, variables)}
+        for name, (code, desc, variables) in specs.items()})
+    return {name: built[name]["2"] for name in specs}
 
 
 def _bias_system(fmus: dict, events: list[dict[str, Any]]) -> dict[str, Any]:

@@ -25,11 +25,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from codegen.build import build_fmus
 from orchestrator.cosim.master import NATIVE_SRC, MasterError, simulate
 from orchestrator.cosim.system import SystemDescriptionError, build_system
-from tests.test_codegen import write_manifest
-from tests.test_master import _real
+from tests.models import BuildTestFmus, manifest_text, real_var
 
 ROSW_C = NATIVE_SRC.parent / "rosw.c"
 
@@ -137,25 +135,21 @@ bool model_event_update(ModelData *m)
 
 
 @pytest.fixture(scope="module")
-def ball_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("ball")
-    d = root / "MsBall"
-    d.mkdir()
-    (d / "model.c").write_text(BALL_C)
-    write_manifest(d, {"name": "MsBall", "description": "bouncing ball (test)",
-                       "sources": ["model.c"]}, [
-        _real("h", "output", "height", start=1.0, state=True),
-        _real("der_h", "local", "dh/dt", derivative_of="h"),
-        _real("v", "output", "speed", start=0.0, state=True),
-        _real("der_v", "local", "dv/dt", derivative_of="v"),
-        _real("z", "local", "impact indicator h", event_indicator=True),
-        _real("g", "parameter", "gravity", variability="fixed", start=9.81),
-        _real("e", "parameter", "restitution", variability="fixed", start=0.8),
+def ball_fmu(build_test_fmus: BuildTestFmus) -> Path:
+    manifest = manifest_text({"name": "MsBall", "description": "bouncing ball (test)",
+                              "sources": ["model.c"]}, [
+        real_var("h", "output", "height", start=1.0, state=True),
+        real_var("der_h", "local", "dh/dt", derivative_of="h"),
+        real_var("v", "output", "speed", start=0.0, state=True),
+        real_var("der_v", "local", "dv/dt", derivative_of="v"),
+        real_var("z", "local", "impact indicator h", event_indicator=True),
+        real_var("g", "parameter", "gravity", variability="fixed", start=9.81),
+        real_var("e", "parameter", "restitution", variability="fixed", start=0.8),
         {"name": "bounces", "type": "Integer", "causality": "output",
          "variability": "discrete", "description": "impacts so far"},
     ])
-    build_fmus([str(d / "manifest.toml")], out=root / "build")
-    return root / "build" / "fmus" / "fmi2" / "MsBall.fmu"
+    built = build_test_fmus("ball", {"MsBall": {"model.c": BALL_C, "manifest.toml": manifest}})
+    return built["MsBall"]["2"]
 
 
 def _ball_closed_form(t: np.ndarray, h0: float, g: float, e: float) -> tuple[np.ndarray, ...]:

@@ -11,7 +11,6 @@ locator tolerances) are excluded from the torque comparison.
 from __future__ import annotations
 
 from ctypes import POINTER, c_double
-from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -23,19 +22,14 @@ from scipy.integrate import solve_ivp
 
 from orchestrator.common.paths import fmu_path
 from tests.fmi_helpers import instance
-from tests.test_modelica_library import _tools
+from tests.modelica_tools import exovsa_program
 
 REPO = Path(__file__).resolve().parent.parent
 RTOL = 2e-4     # relative to the signal's largest magnitude over the horizon
 ATOL = 1e-6
 EVENT_GAP = 2e-3   # s
 
-
-
-
-@cache
-def program() -> Any:
-    return _tools().load_package()
+program = exovsa_program
 
 
 def run_modelica(example: str, stop: float, grid: np.ndarray) -> Any:

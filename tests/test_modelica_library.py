@@ -5,9 +5,6 @@ to date with the manifests."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -17,27 +14,14 @@ from modelica.ir import nodes as ir
 from modelica.sim import causalize, flatten
 
 from orchestrator.common.paths import fmu_path
+from tests.modelica_tools import exovsa_program, exovsa_tools
 
 REPO = Path(__file__).resolve().parent.parent
 PKG = REPO / "modelica" / "ExoVSA"
 
 
-def _tools() -> Any:
-    spec = importlib.util.spec_from_file_location("exovsa_tools", REPO / "modelica" /
-                                                  "exovsa_tools.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["exovsa_tools"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-tools = _tools()
-
-
-@cache
-def program() -> Any:
-    return tools.load_package()
+tools = exovsa_tools()
+program = exovsa_program
 
 
 EXAMPLES = [n.strip() for n in (PKG / "Examples" / "package.order").read_text().split()
