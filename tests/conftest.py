@@ -2,7 +2,10 @@
 
 - every model FMU is built once per session (incremental, so cheap when up to date);
 - ``build_test_fmus``: test models written by a test module (tests/models.py) built with
-  codegen into a fresh temporary directory.
+  codegen into a fresh temporary directory;
+- ``arm_toolchain``: the Cortex-M3 cross compiler (tests/toolchain.py: a failure under CI, a
+  loud skip elsewhere), for the modules that need it in every test
+  (``pytestmark = pytest.mark.usefixtures("arm_toolchain")``).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.models import BuildTestFmus, build_models
+from tests.toolchain import require_arm_toolchain
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -32,3 +36,8 @@ def build_test_fmus(tmp_path_factory: pytest.TempPathFactory) -> BuildTestFmus:
 
     return build
 
+
+@pytest.fixture(scope="module")
+def arm_toolchain() -> str:
+    """Path of arm-none-eabi-gcc (skips, or fails under CI, when it is missing)."""
+    return require_arm_toolchain()

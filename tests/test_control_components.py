@@ -14,6 +14,7 @@ from scipy import signal
 
 from codegen import gains
 from tests import control_lib as cl
+from tests.project_data import PLANT_MANIFEST, gainset, manifest_starts
 from tests.reference import APPENDIX_B_PRINTED, appendix_b_polynomial
 
 lib = cl.load()
@@ -34,8 +35,7 @@ def test_default_calibrations_are_the_appendix_c_and_eq_6_6_values() -> None:
     for k, v in expect.items():
         assert getattr(p, k) == pytest.approx(v, rel=1e-6), k
     # the plant FMU uses the same defaults (its manifest)
-    man = tomllib.loads((cl.REPO / "fmus/models/ExoskeletonPlant/manifest.toml").read_text())
-    starts = {v["name"]: v.get("start") for v in man["variables"]}
+    starts = manifest_starts(PLANT_MANIFEST)
     for ours, theirs in [("arm_gain", "arm_enc_gain"), ("arm_offset", "arm_enc_offset"),
                          ("motor_gain", "motor_enc_gain"), ("motor_offset", "motor_enc_offset"),
                          ("loadcell_gain", "loadcell_gain"), ("loadcell_offset", "loadcell_offset")]:
@@ -129,7 +129,7 @@ def test_incremental_estimator_converges_to_tau_vsm_over_sin() -> None:
 # ---- gain sets (Appendix B) -----------------------------------------------------------------
 
 def thesis_set() -> gains.GainSet:
-    return gains.load_gainset(gains.GAINSETS_DIR / "thesis_appendix_b.toml")
+    return gainset("thesis_appendix_b")
 
 
 def test_toml_coefficients_agree_with_appendix_b_as_printed() -> None:

@@ -5,10 +5,8 @@ linearisation, and how the Appendix B set relates to an LQR on the corrected pla
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import shutil
-import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -21,18 +19,15 @@ from codegen.gains import GainSet, load_gainset
 from orchestrator.analysis import gain_design as gd
 from orchestrator.common.paths import fmu_path
 from tests.fmi_helpers import Instance
+from tests.project_data import PLANT_MANIFEST, gainset, manifest_starts
 
 REPO = Path(__file__).resolve().parent.parent
-GAINSETS = REPO / "firmware" / "control" / "gainsets"
 
 
-def manifest_starts() -> dict:
+def plant_starts() -> dict:
     """Start values of the plant manifest and the VSM parameters it includes, read as plain
     TOML (not through codegen.manifest, which gain_design uses)."""
-    data = tomllib.loads((REPO / "fmus/models/ExoskeletonPlant/manifest.toml").read_text())
-    starts = {v["name"]: v.get("start") for v in data["variables"]}
-    vsm = tomllib.loads((REPO / "fmus/physics/vsm_parameters.toml").read_text())
-    return starts | {v["name"]: v.get("start") for v in vsm["variables"]}
+    return manifest_starts(PLANT_MANIFEST, "fmus/physics/vsm_parameters.toml")
 
 
 def beta_reference(starts: dict, source: int, convention: int) -> float:
@@ -54,16 +49,10 @@ def design(plant: gd.PlantParameters) -> gd.Design:
     return gd.design(plant)
 
 
-@functools.cache
-def gainset(name: str) -> GainSet:
-    """A committed gain set, read once (GainSet is immutable)."""
-    return load_gainset(GAINSETS / f"{name}.toml")
-
-
 # ---- the plant model of the design ---------------------------------------------------------
 
 def test_parameters_come_from_the_plant_manifest(plant: gd.PlantParameters) -> None:
-    starts = manifest_starts()
+    starts = plant_starts()
     assert plant.J_tot == starts["J_tot"] and plant.J_p == starts["J_p"]
     assert plant.n == starts["n_gear"] and plant.k_t == starts["k_t"]
     assert (plant.eta_wg, plant.eta_mg, plant.eta_g) == (starts["eta_wg"], starts["eta_mg"],
@@ -84,7 +73,7 @@ def test_beta_follows_the_plant_fmu(plant: gd.PlantParameters, source: int,
     """The design's beta for every efficiency_source/efficiency_convention equals the
     re-derivation from the manifest and the plant FMU's own calculated parameter beta."""
     p = dataclasses.replace(plant, efficiency_source=source, efficiency_convention=convention)
-    ref = beta_reference(manifest_starts(), source, convention)
+    ref = beta_reference(plant_starts(), source, convention)
     assert p.beta == pytest.approx(ref, rel=1e-14)
     inst = Instance("ExoskeletonPlant", "2", "ME")
     try:
@@ -107,7 +96,7 @@ def test_linear_model_is_eq_4_3(plant: gd.PlantParameters) -> None:
     p = dataclasses.replace(plant, payload_adds_inertia=False)
     tau_pay_extra, k = 2.0, 3.5
     g_p = p.m_p * p.l_p * p.g + tau_pay_extra
-    beta = beta_reference(manifest_starts(), 1, 1)
+    beta = beta_reference(plant_starts(), 1, 1)
     a_ref = np.array([
         [-(p.B_vsm + p.B_p) / p.J_p, -(p.m_p * p.l_p * p.g + tau_pay_extra + k) / p.J_p, 0,
          k / (p.J_p * p.n)],
@@ -350,7 +339,7 @@ def fmu_unstable_points(unzipdir: str, evaluate: Callable[[float, float], list[f
                         masses: np.ndarray, stiff: np.ndarray, extra: dict | None = None
                         ) -> tuple[int, float]:
     """(how many linearisations are unstable with u = -K x, largest real part)."""
-    starts = manifest_starts()
+    starts = plant_starts()
     unstable, worst = 0, -math.inf
     for m in masses:
         x = (m * starts["l_M"] + starts["m_p"] * starts["l_p"]) * starts["g"]  # Eq. 4.20's G_p
@@ -373,7 +362,7 @@ def test_appendix_b_stabilises_every_fmu_linearisation_in_its_domain(
     masses = np.linspace(0.0, 5.0, 12)
     stiff = np.linspace(s.y_min, s.y_max, 11)
     # the FMU's Jacobian is Eq. 4.3 re-derived (Table 3.4 symbols, beta = 1/(eta_wg n^2))
-    st = manifest_starts()
+    st = plant_starts()
     m, k = 2.5, 7.0
     a, b = fmu_linearisation(plant_unzipped, m, k)
     beta = beta_reference(st, 1, 1)

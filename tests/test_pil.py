@@ -6,12 +6,8 @@ import pytest
 
 from orchestrator.common import control_lib as fb
 from orchestrator.hardware import firmware as fw
-from tests.toolchain import require_arm_toolchain
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _arm_toolchain() -> None:
-    require_arm_toolchain()
+pytestmark = pytest.mark.usefixtures("arm_toolchain")
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.scenarios.definition import SCENARIO_DIR as SC_DIR
 from orchestrator.scenarios.definition import (
     ScenarioError,
     build_scenario,
@@ -20,12 +19,7 @@ from orchestrator.scenarios.definition import (
 )
 from orchestrator.scenarios.metrics import chirp_bandwidth
 from orchestrator.scenarios.run import run_scenario
-
-
-def _raw(name: str) -> dict:
-    import tomllib
-
-    return tomllib.loads((SC_DIR / f"{name}.toml").read_text())
+from tests.project_data import scenario_toml
 
 
 def test_every_scenario_file_loads_and_names_are_unique() -> None:
@@ -42,7 +36,7 @@ def test_unknown_scenario_suggests_close_names() -> None:
 
 
 def test_loader_reports_every_problem() -> None:
-    raw = _raw("thesis.sensorless_torque")
+    raw = scenario_toml("thesis.sensorless_torque")
     raw["metrics"] = [
         {"key": "a", "kind": "median", "expr": "error"},
         {"key": "b", "expr": "ctl.tau_vsn - 1"},

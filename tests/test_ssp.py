@@ -30,7 +30,8 @@ from orchestrator.common.paths import FMU_DIR, REPO_ROOT
 from orchestrator.cosim.master import simulate
 from orchestrator.cosim.system import SystemDescriptionError, build_system
 from orchestrator.interop.ssp import SspExportError, export_ssp
-from orchestrator.scenarios.definition import SCENARIO_DIR, scenario_files
+from orchestrator.scenarios.definition import scenario_files
+from tests.project_data import scenario_toml
 
 SCHEMA_DIR = Path(fmpy.__file__).parent / "ssp" / "schema"
 SSD_XSD = SCHEMA_DIR / "SystemStructureDescription.xsd"
@@ -186,8 +187,7 @@ def test_signals_noise_and_events_are_reported(tmp_path: Path) -> None:
     assert [e.get("name") for e in listed] == ["arm.tau_h"]
 
     # a scenario with noise and one with a scheduled parameter change
-    scen = tomllib.loads((SCENARIO_DIR /
-                          "thesis.gslqr_robustness_m0.toml").read_text())
+    scen = scenario_toml("thesis.gslqr_robustness_m0")
     res = export_ssp("thesis.gslqr_robustness_m0", out=tmp_path / "g.ssp")
     assert {str(r) for r in res.dropped_noise} == {n["to"] for n in scen["noise"]}
     assert all(any(n["to"] in w and "noise" in w for w in res.warnings) for n in scen["noise"])
@@ -210,8 +210,7 @@ def test_scenario_run_sets_its_values(tmp_path: Path) -> None:
     """A scenario's [[runs]] entry: its `set` assignments land in the parameter set."""
     from fmpy.ssp.ssd import read_ssd
 
-    raw = tomllib.loads((SCENARIO_DIR /
-                         "thesis.robot_compensation.toml").read_text())
+    raw = scenario_toml("thesis.robot_compensation")
     for run in raw["runs"]:
         res = export_ssp("thesis.robot_compensation", out=tmp_path / f"{run['name']}.ssp",
                          run=run["name"])

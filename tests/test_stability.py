@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import ctypes as C
-import functools
 import json
 
 import control
@@ -26,6 +25,7 @@ from codegen import gains
 from orchestrator.analysis import stability as st
 from orchestrator.analysis.grid import load_grid, run_grid
 from tests import control_lib as cl
+from tests.project_data import gainset
 
 # Table 3.4 and Appendix C values, written here independently of the FMU and the C
 N, J_TOT, B_M, B_VSM, ETA_WG, ETA_G = 270.0, 1.5702e-6, 1.86e-5, 0.012, 0.19, 0.65
@@ -48,10 +48,9 @@ def eq_4_3(k: float, M: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return A, b_i, b_tau
 
 
-@functools.cache
 def thesis_set() -> gains.GainSet:
     """The Appendix B set (id 1), read once for every thesis_gains call."""
-    return next(s for s in gains.load_all() if s.id == 1)
+    return gainset(1)
 
 
 def thesis_gains(tau_pay: float, k: float) -> tuple[np.ndarray, float]:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from codegen import gains
 from orchestrator.analysis import stability as st
 from orchestrator.analysis import thesis_matrices as th
+from tests.project_data import gainset
 
 # Table 3.4 / Appendix C values, typed here independently of the manifest
 N, J_TOT, B_M, B_VSM, ETA_WG, ETA_G = 270.0, 1.5702e-6, 1.86e-5, 0.012, 0.19, 0.65
@@ -19,7 +19,7 @@ BETA_C = ETA_G / N**2          # the firmware's feed-forward constant
 
 
 def _gains(x: float, k: float, clamp: bool = True) -> np.ndarray:
-    gs = next(s for s in gains.load_all() if s.id == 1)
+    gs = gainset(1)
     return np.array(gs.evaluate(x, k, clamp=clamp))
 
 

@@ -14,17 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.scenarios.definition import SCENARIO_DIR as SC_DIR
 from orchestrator.scenarios.definition import MetricSpec, ScenarioError, build_scenario
 from orchestrator.scenarios.evaluation import compare
 from orchestrator.scenarios.metrics import chirp_bandwidth
 from orchestrator.scenarios.run import run_scenario
-
-
-def _raw(name: str) -> dict:
-    import tomllib
-
-    return tomllib.loads((SC_DIR / f"{name}.toml").read_text())
+from tests.project_data import scenario_toml
 
 
 def _spec(**kw) -> MetricSpec:
@@ -116,7 +110,7 @@ def test_a_bandwidth_not_reached_is_decided_by_its_bound_or_left_undetermined() 
 
 
 def test_the_loader_refuses_verdicts_that_hide_a_sign_or_lack_a_reason() -> None:
-    raw = _raw("thesis.sensorless_torque")
+    raw = scenario_toml("thesis.sensorless_torque")
     base = {"kind": "mean", "expr": "plant.tau_vsm"}
     raw["metrics"] = [
         {**base, "key": "a", "absolute": True, "seed": 1.0, "agree": {"abs": 0.1, "why": "r"}},

@@ -1,0 +1,45 @@
+"""Committed project files that several test modules read, read one way everywhere (a helper,
+not a test module).
+
+- ``gainset``: a committed gain set (firmware/control/gainsets) by file name or by id, read
+  once per session (GainSet is immutable);
+- ``scenario_toml``: a scenario file of the library as plain TOML, a fresh dict per call (the
+  tests edit it into variants);
+- ``manifest_starts``: the start values of TOML variable files (manifests, shared parameter
+  files) as plain TOML, not through codegen.manifest.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from functools import cache
+from typing import Any
+
+from codegen import gains
+from orchestrator.common.paths import REPO_ROOT
+from orchestrator.scenarios.definition import SCENARIO_DIR
+
+PLANT_MANIFEST = "fmus/models/ExoskeletonPlant/manifest.toml"
+
+
+@cache
+def gainset(key: str | int) -> gains.GainSet:
+    """The gain set ``firmware/control/gainsets/<key>.toml`` (a name) or the one with id ``key``
+    among all of them (gains.load_all, which also checks the ids are unique)."""
+    if isinstance(key, str):
+        return gains.load_gainset(gains.GAINSETS_DIR / f"{key}.toml")
+    return next(s for s in gains.load_all() if s.id == key)
+
+
+def scenario_toml(name: str) -> dict[str, Any]:
+    return tomllib.loads((SCENARIO_DIR / f"{name}.toml").read_text())
+
+
+def manifest_starts(*files: str) -> dict[str, Any]:
+    """{name: start (None without one)} of the [[variables]] of the files (paths relative to the
+    repository); a later file's entry replaces an earlier one's."""
+    starts: dict[str, Any] = {}
+    for f in files:
+        data = tomllib.loads((REPO_ROOT / f).read_text())
+        starts |= {v["name"]: v.get("start") for v in data["variables"]}
+    return starts
