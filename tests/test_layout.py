@@ -1,6 +1,7 @@
 """The package layout is the architecture (docs/architecture.md, "Layout"): every module of a
 package imports only from its own package or from the packages below it, and the modules of
-one package import each other without cycles."""
+one package import each other without cycles.  In tests/, no test module imports another
+(what several share lives in conftest.py or a helper module that is not a test module)."""
 
 from __future__ import annotations
 
@@ -137,3 +138,72 @@ def test_from_package_import_submodule_is_resolved(tmp_path: Path) -> None:
     deps = [d for _, d in imports_of(f, "orchestrator.cosim.m", set(modules()))]
     assert deps == ["orchestrator.scenarios.run", "orchestrator.cli"]
     assert violations({"orchestrator.cosim.m": [(1, d) for d in deps]}) != []
+
+
+# ---- tests/: test modules are leaves -----------------------------------------------------------
+
+TESTS_DIR = REPO_ROOT / "tests"
+
+
+def suite_modules() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(TESTS_DIR.glob("test_*.py"))}
+
+
+def imports_of_test_modules(source: str, names: set[str],
+                            filename: str = "<source>") -> list[tuple[int, str]]:
+    """(line, module) of every import of a test module (``names``: the stems of tests/test_*.py)
+    in a source text of the ``tests`` package, at any depth: ``import tests.test_x``,
+    ``from tests.test_x import y``, ``from tests import test_x``, the relative forms
+    ``from .test_x import y`` and ``from . import test_x``, and a bare ``import test_x``."""
+    found = []
+    for node in ast.walk(ast.parse(source, filename)):
+        if isinstance(node, ast.Import):
+            candidates = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level == 1:          # relative to the tests package
+                base = f"tests.{base}" if base else "tests"
+            candidates = [base] + [f"{base}.{a.name}" for a in node.names]
+        else:
+            continue
+        for name in candidates:
+            parts = name.split(".")
+            if parts[0] == "tests" and len(parts) > 1 and parts[1] in names:
+                found.append((node.lineno, f"tests.{parts[1]}"))
+            elif parts[0] in names:
+                found.append((node.lineno, parts[0]))
+    return sorted(set(found))
+
+
+def test_no_test_module_imports_another() -> None:
+    """Checked in every tests/test_*.py, and in conftest.py and the helper modules too (a
+    helper importing a test module would couple them the same way)."""
+    names = set(suite_modules())
+    assert len(names) > 30
+    problems = [f"tests/{path.name}:{line} imports {dep}"
+                for path in sorted(TESTS_DIR.glob("*.py"))
+                for line, dep in imports_of_test_modules(path.read_text(), names, str(path))]
+    assert problems == []
+
+
+def test_the_test_import_rule_can_fail() -> None:
+    """Every import form of a test module is caught; helper modules are not."""
+    names = {"test_codegen", "test_master"}
+    bad = ("from tests.test_codegen import write_manifest\n"      # 1
+           "import tests.test_master\n"                           # 2
+           "from tests import fmi_helpers, test_master\n"         # 3
+           "from .test_codegen import OSC_MODEL\n"                # 4
+           "from . import test_master as tm\n"                    # 5
+           "import test_codegen\n"                                # 6
+           "def f():\n"
+           "    from tests.test_master import GAIN_C\n")          # 8: inside a function
+    assert imports_of_test_modules(bad, names) == [
+        (1, "tests.test_codegen"), (2, "tests.test_master"), (3, "tests.test_master"),
+        (4, "tests.test_codegen"), (5, "tests.test_master"), (6, "test_codegen"),
+        (8, "tests.test_master")]
+    fine = ("from tests import control_lib as cl\n"
+            "from tests.fmi_helpers import Instance\n"
+            "import tests.models\n"
+            "from .reference import APPENDIX_B_PRINTED\n"
+            "from tests.test_helpers_that_do_not_exist import x\n")   # not a test module
+    assert imports_of_test_modules(fine, names) == []
