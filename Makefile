@@ -18,7 +18,8 @@ demo: fmus
 test: fmus
 	$(PYTEST) -q
 
-# Local runs: skip the tests marked slow (CI runs them all).
+# Local runs: skip the tests marked slow (whole-scenario runs, LQR/stability grids, dense
+# scans, whole Modelica examples; CI runs them all with `make test`).
 test-fast: fmus
 	$(PYTEST) -q -m "not slow"
 

@@ -151,6 +151,7 @@ def test_project_gainset_matches_a_fresh_design(design: gd.Design,
                           + "\n".join(problems))
 
 
+@pytest.mark.slow   # a second full design (280-point LQR grid and fit)
 def test_the_comparison_tolerates_rounding_but_not_a_change(design: gd.Design,
                                                             plant: gd.PlantParameters,
                                                             tmp_path: Path) -> None:
@@ -236,7 +237,8 @@ def _margins(s: GainSet, p: gd.PlantParameters, xs: np.ndarray, ys: np.ndarray,
     return cont, disc
 
 
-@pytest.mark.parametrize("ts", [1e-3, 5e-3])   # the FMU default and what the thesis ran
+# the FMU default and what the thesis ran (the second grid run only in the slow suite)
+@pytest.mark.parametrize("ts", [1e-3, pytest.param(5e-3, marks=pytest.mark.slow)])
 def test_project_gainset_is_stable_over_the_grid(plant: gd.PlantParameters, ts: float) -> None:
     """Measured: largest Re -4.38 1/s (grid) / -4.30 (between), |z| 0.9957 at 1 ms, 0.979 at
     5 ms; with the gains clamped at K_vsm(0.55 rad), stiffer VSM up to K_vsm(0.8 rad) = 30.6
@@ -253,6 +255,7 @@ def test_project_gainset_is_stable_over_the_grid(plant: gd.PlantParameters, ts: 
 
 # ---- the Appendix B set: its fitted domain and its stability (issue 12 part 2) ----------------
 
+@pytest.mark.slow   # the fit-limit search: LQRs along the stiffness axis, minutes
 def test_appendix_b_polynomials_follow_the_lqr_up_to_their_domain(
         plant: gd.PlantParameters) -> None:
     """The rule of stiffness_fit_limit (K2 + n K4 against the LQR, tolerance 2x its level in
@@ -352,6 +355,7 @@ def fmu_unstable_points(unzipdir: str, evaluate: Callable[[float, float], list[f
     return unstable, worst
 
 
+@pytest.mark.slow   # FMU linearisations over the domain, twice
 def test_appendix_b_stabilises_every_fmu_linearisation_in_its_domain(
         plant_unzipped: str) -> None:
     """Issue 12, "done when": the Appendix B gains (clamped to their fitted domain) stabilise
@@ -386,6 +390,7 @@ def test_appendix_b_stabilises_every_fmu_linearisation_in_its_domain(
 
 # ---- how close an LQR comes to Appendix B (orchestrator/analysis/GAIN_DESIGN.md) -----------------------------
 
+@pytest.mark.slow   # three 280-point LQR grids
 def test_appendix_b_is_close_to_an_lqr_on_the_corrected_plant(plant: gd.PlantParameters) -> None:
     """Median relative error over the 280-point grid: 4.9 % for beta = 1/(eta_wg n^2)
     (K2 + n K4 0.76 %), 8.4 % for 1/(eta_wg eta_mg n^2), 21 % for the old eta_g/n^2 (K2 63 %)."""
@@ -403,6 +408,7 @@ def test_appendix_b_is_close_to_an_lqr_on_the_corrected_plant(plant: gd.PlantPar
     assert old.median_all > 0.15 and old.median_rel[1] > 0.5 and old.k2_nk4 > 0.03
 
 
+@pytest.mark.slow   # beta fit over LQR grids
 def test_free_fit_of_beta_n2(plant: gd.PlantParameters) -> None:
     """The fit recovers a known beta n^2 from LQR gains; on Appendix B it returns ~5.5
     (eta = 0.18 with the dividing convention), near 1/eta_wg = 5.26, far from

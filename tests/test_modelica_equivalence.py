@@ -80,7 +80,12 @@ PLANT_CASES = {
 }
 
 
-@pytest.mark.parametrize("example", sorted(PLANT_CASES))
+SLOW_PLANT_CASES = {"FreeVibrationM1_1"}   # the slower free vibration (loaded); M0 stays fast
+
+
+@pytest.mark.parametrize("example", [pytest.param(e, marks=pytest.mark.slow)
+                                     if e in SLOW_PLANT_CASES else e
+                                     for e in sorted(PLANT_CASES)])
 def test_plant_experiment(example: str) -> None:
     stop, start = PLANT_CASES[example]
     grid = np.linspace(0.0, stop, 301)
@@ -154,6 +159,7 @@ def test_magnetic_coupler_slip() -> None:
                      fmu_on_grid(fmu, name, grid)[mask], f"MagneticCouplerSlip.{name}")
 
 
+@pytest.mark.slow   # a whole example in both tools
 def test_magnetic_joint_slip() -> None:
     grid = np.linspace(0.0, 0.3, 301)
     mo = run_modelica("MagneticJointSlip", 0.3, grid)
@@ -219,6 +225,7 @@ def _coupled_fmus(stop: float, grid: np.ndarray) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in out.items()}
 
 
+@pytest.mark.slow   # a whole example in both tools
 def test_arm_and_exoskeleton_coupled() -> None:
     stop = 2.0
     grid = np.linspace(0.0, stop, 201)

@@ -115,6 +115,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
     return {n: run_scenario(n, root / n) for n in names}
 
 
+@pytest.mark.slow   # whole-scenario runs (the runs fixture)
 def test_gslqr_robustness_m0_tracks_like_the_thesis(runs: dict[str, dict]) -> None:
     """Table 4.2 disturbance on the link: the thesis' MAE_0 = 0.090 rad. Our model and gains
     differ (see the scenario note); the physically meaningful bound is the same order: no fault,
@@ -124,6 +125,7 @@ def test_gslqr_robustness_m0_tracks_like_the_thesis(runs: dict[str, dict]) -> No
     assert 0.0015 < m["mae_rad"] < 2 * 0.090
 
 
+@pytest.mark.slow   # whole-scenario runs (the runs fixture)
 def test_admittance_constant_runs_without_fault_and_tracks(runs: dict[str, dict]) -> None:
     """Section 5.1.3, M = 4 kg, Eq. 5.10 admittance, started hanging at rest (the start in
     static equilibrium with the estimator at 0 latched the speed fault at 26 ms): no fault,
@@ -137,6 +139,7 @@ def test_admittance_constant_runs_without_fault_and_tracks(runs: dict[str, dict]
     assert 0.3 < 0.5 - m["advantage_error_mean"] < 0.9
 
 
+@pytest.mark.slow   # whole-scenario runs (the runs fixture)
 def test_lqri_robustness_m0_matches_table_4_1(runs: dict[str, dict]) -> None:
     """Section 4.2, Table 4.1: the LQRI cannot reject the 1 N m disturbance, MAE 0.2268 rad at
     M = 0. Our reference is assumed (the thesis does not give its own), so agreement within
@@ -147,6 +150,7 @@ def test_lqri_robustness_m0_matches_table_4_1(runs: dict[str, dict]) -> None:
     assert m["mae_rad"] > 2 * 0.05
 
 
+@pytest.mark.slow   # whole-scenario runs (the runs fixture)
 def test_gslqr_chirp_m0_meets_the_bandwidth_requirement(runs: dict[str, dict]) -> None:
     """Section 4.3's chirp extended at its own sweep rate to 39.6 rad/s with the amplitude the
     motor speed limit allows (0.1 rad): no fault, and no cycle below -3 dB of gain, so the
@@ -163,6 +167,7 @@ def test_gslqr_chirp_m0_meets_the_bandwidth_requirement(runs: dict[str, dict]) -
     assert row["requirement_verdict"] == "PASS" and row["seed_verdict"] == "AGREES"
 
 
+@pytest.mark.slow   # whole-scenario runs (the runs fixture)
 def test_human_payload_advantage_is_the_desired_one_on_average(runs: dict[str, dict]) -> None:
     """Section 5.2.2: the average advantage is around the desired k_0 = 0.3 (ideal payload
     estimate). Mean Eq. 7.2 error within 0.1 (a third of k_0), position MAE within Table 2.1."""
@@ -172,6 +177,7 @@ def test_human_payload_advantage_is_the_desired_one_on_average(runs: dict[str, d
     assert m["mae_rad"] < 0.05
 
 
+@pytest.mark.slow   # whole-scenario runs (the runs fixture)
 def test_sensorless_torque_balances_the_link(runs: dict[str, dict], tmp_path: Path) -> None:
     """Motor held: -tau_vsm and tau_act differ by the link's own torques only. Re-derived bound
     from Eq. 4.16 with Table 3.4: |J_p a + B omega + T_cp sign + m_p l_p g sin| <= the recorded

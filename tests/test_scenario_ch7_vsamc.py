@@ -52,6 +52,7 @@ def test_ch7_scenarios_are_fast_and_carry_seed_and_requirement() -> None:
             assert spec.seed == seed
 
 
+@pytest.mark.slow   # whole-scenario runs (the ch7 fixture)
 @pytest.mark.parametrize("tag,mass", [("m0", 0.0), ("m1_1", 1.1)])
 def test_payload_estimation_plant_payload_is_eq_7_1(ch7: dict[str, dict], tag: str,
                                                     mass: float) -> None:
@@ -73,6 +74,7 @@ def test_payload_estimation_plant_payload_is_eq_7_1(ch7: dict[str, dict], tag: s
     assert 0.0 <= m["tau_pay_hat_mean"] <= 20.0
 
 
+@pytest.mark.slow   # whole-scenario runs (the ch7 fixture)
 def test_payload_estimate_without_a_user_is_the_dead_weight(ch7: dict[str, dict]) -> None:
     """Section 7.1 as Eq. 7.1 counts it: the force sensor and cuff are payload, no user in the
     cuff, so tau_act = 0 and the quasi-static link balance (Eq. 4.17) is tau_vsm = tau_pay sin
@@ -97,6 +99,7 @@ def test_payload_estimate_without_a_user_is_the_dead_weight(ch7: dict[str, dict]
         assert -0.10 < rel < 0.02, tag
 
 
+@pytest.mark.slow   # whole-scenario runs (the ch7 fixture)
 def test_robot_compensation_is_below_the_uncompensated_difference(ch7: dict[str, dict]) -> None:
     """Without any compensation the two runs' interaction torques would differ by the added
     payload torque M g l_M sin theta_p (Eq. 3.14, quasi-static). The compensation must do
@@ -114,6 +117,7 @@ def test_robot_compensation_is_below_the_uncompensated_difference(ch7: dict[str,
     assert math.isclose(direct, m["tau_act_error_nm"], rel_tol=1e-12)
 
 
+@pytest.mark.slow   # whole-scenario runs (the ch7 fixture)
 def test_low_impedance_user_feels_part_of_the_payload(ch7: dict[str, dict]) -> None:
     """Advantage 0: the user should feel tau_pay. Physical bounds: the felt fraction lies in
     (0, 1.2] (the VSM cannot push the user beyond the payload on average with k_0 = 0) and the
@@ -128,6 +132,7 @@ def test_low_impedance_user_feels_part_of_the_payload(ch7: dict[str, dict]) -> N
     assert m["tau_vsm_mae_nm"] < np.mean(np.abs(s["plant.tau_pay"][sel]))
 
 
+@pytest.mark.slow   # whole-scenario runs (the ch7 fixture)
 def test_assistive_advantage_from_eq_7_2(ch7: dict[str, dict]) -> None:
     """Eq. 7.2 re-derived from the recorded series: e = k_0 - tau_vsm/tau_pay, tau_pay the
     arm model's elbow gravity torque; its mean equals the metric, the percentage is
@@ -168,6 +173,7 @@ def vs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
     return {n: run_scenario(n, root / n) for n in VSAMC}
 
 
+@pytest.mark.slow   # whole-scenario runs (the vs fixture)
 def test_step_airgap_no_overshoot_and_softer_is_slower(vs: dict[str, dict]) -> None:
     """Fig. 15 text: stable, zero overshoot for the whole stiffness range, the transient rate
     set by the mechanical stiffness. Bounds: overshoot below 1 % of pi/18 and the final error
@@ -187,6 +193,7 @@ def test_step_airgap_no_overshoot_and_softer_is_slower(vs: dict[str, dict]) -> N
     assert m["kp_paper_max_phi_equiv"] < 1.0      # 100 % = push-through
 
 
+@pytest.mark.slow   # whole-scenario runs (the vs fixture)
 def test_trajectory_task_is_the_quintic_and_error_grows_with_compliance(vs: dict[str, dict]
                                                                          ) -> None:
     """The recorded task is 10 s^3 - 15 s^4 + 6 s^5 of pi/18 (s = (t - 0.05)/1 s, re-derived);
@@ -206,6 +213,7 @@ def test_trajectory_task_is_the_quintic_and_error_grows_with_compliance(vs: dict
             assert m[f"{r}_overshoot_rad"] < 0.01 * Q_STEP and m[f"{r}_slips"] == 0
 
 
+@pytest.mark.slow   # whole-scenario runs (the vs fixture)
 def test_stiffness_tracking_lags_more_with_a_slower_pd(vs: dict[str, dict]) -> None:
     """Fig. 17: a larger actuator time constant T tracks the stiffness task more slowly: the
     mean stiffness error grows with T (0.02, 0.05, 0.2 s) and stays below the task's own
@@ -217,6 +225,7 @@ def test_stiffness_tracking_lags_more_with_a_slower_pd(vs: dict[str, dict]) -> N
         assert m[f"{r}_max_tracking_error_rad"] < 0.01 * Q_STEP and m[f"{r}_slips"] == 0
 
 
+@pytest.mark.slow   # whole-scenario runs (the vs fixture)
 def test_external_load_esp_deflects_more_as_the_coupler_softens(vs: dict[str, dict]) -> None:
     """Fig. 18: the elastic structure is preserved: under the constant load the deflection grows
     at every softening stage (down) and shrinks at every stiffening stage (up); the coupler
@@ -230,6 +239,7 @@ def test_external_load_esp_deflects_more_as_the_coupler_softens(vs: dict[str, di
     assert m["down_slips"] == 0 and m["up_slips"] == 0
 
 
+@pytest.mark.slow   # whole-scenario runs (the vs fixture)
 def test_es_pi_steady_deflection_is_the_closed_form(vs: dict[str, dict]) -> None:
     """ES-pi at rest under tau_ext (Eqs. 32-38, derivation in tests/test_vsamc_fmus.py):
     q = tau_ext / K_q (1 + (D_eta K_D + B K_q) / (K_e M)), K_e = S(0) = 150 N m/rad the
@@ -247,6 +257,7 @@ def test_es_pi_steady_deflection_is_the_closed_form(vs: dict[str, dict]) -> None
     assert e["down_slips"] == 0 and e["up_slips"] == 0
 
 
+@pytest.mark.slow   # whole-scenario runs (the vs fixture)
 def test_inertia_robustness_nominal_settles_heavier_overshoots_more(vs: dict[str, dict]
                                                                       ) -> None:
     """Fig. 22: with the model inertia right (1 M) the step settles without overshoot; larger

@@ -89,6 +89,7 @@ def test_example_systems_validate_against_ssp10_schema(tmp_path: Path,
         _validate_archive(res.path)
 
 
+@pytest.mark.slow   # every scenario of the library exported
 def test_every_scenario_exports_and_validates(tmp_path: Path) -> None:
     files = scenario_files()
     assert len(files) >= 20

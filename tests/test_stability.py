@@ -159,6 +159,7 @@ def _dense_crossings(eng, cfg: dict, mode: str, fine: np.ndarray) -> np.ndarray:
     return 0.5 * (fine[ch] + fine[ch + 1])
 
 
+@pytest.mark.slow   # a dense stiffness scan per scheme
 @pytest.mark.parametrize("scheme", st.SCHEMES)
 def test_every_crossing_against_a_dense_scan(scheme: str) -> None:
     """All verdict changes in k_L (not only the first) equal those of a dense scan of the
