@@ -185,7 +185,7 @@ def fmu_file(model: str, fmi_version: str = "2") -> str:
 
 
 @contextmanager
-def instance(model: str, fmi_version: str = "2", kind: str = "ME",
+def instance(model: str | os.PathLike[str], fmi_version: str = "2", kind: str = "ME",
              params: Mapping[str, Any] | None = None, initialize: bool = True,
              **kwargs: Any) -> Iterator[Instance]:
     inst = Instance(model, fmi_version, kind, **kwargs)

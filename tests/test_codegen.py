@@ -36,6 +36,7 @@ from codegen.build import (
 )
 from codegen.manifest import ManifestError, load_manifest
 from codegen.model_description import fmi2_model_description, fmi3_model_description
+from tests.fmi_helpers import instance
 from tests.models import (
     OSC_C,
     OSC_MODEL,
@@ -648,8 +649,6 @@ def test_state_nominals_reach_the_xml_the_api_and_the_cs_error_control(tmp_path:
     integrator's absolute tolerance is per unit of nominal: the run with cs_atol = 2^-30 is
     bit for bit the run of the unscaled FMU with cs_atol = 2^-30 * 1024 = 2^-20 (exact in
     binary), and differs from the unscaled run at 2^-30."""
-    from fmpy import extract, instantiate_fmu
-
     def build(name: str, nominal: float | None) -> Path:
         variables = osc_variables()
         if nominal is not None:
@@ -668,18 +667,10 @@ def test_state_nominals_reach_the_xml_the_api_and_the_cs_error_control(tmp_path:
             node = _xml(zf.read("modelDescription.xml")).xpath(xpath)[0]
         assert float(node.get("nominal")) == 1024.0
     for fmus, want in ((scaled, [1024.0, 1024.0]), (plain, [1.0, 1.0])):
-        path = str(fmus / "fmi2" / "CgOscillator.fmu")
-        md = read_model_description(path)
-        unzipdir = extract(path)
-        fmu = instantiate_fmu(unzipdir, md, fmi_type="ModelExchange")
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        nominals = (ctypes.c_double * 2)()
-        assert fmu.getNominalsOfContinuousStates(nominals, 2) == 0
-        assert list(nominals) == want
-        fmu.terminate()
-        fmu.freeInstance()
+        with instance(fmus / "fmi2" / "CgOscillator.fmu", "2", "ME") as inst:
+            nominals = (ctypes.c_double * 2)()
+            assert inst.fmu.getNominalsOfContinuousStates(nominals, 2) == 0
+            assert list(nominals) == want
 
     def cs_run(fmus: Path, atol: float) -> np.ndarray:
         res = simulate_fmu(str(fmus / "fmi2" / "CgOscillator.fmu"), fmi_type="CoSimulation",
