@@ -14,6 +14,8 @@ from scipy import signal
 
 from codegen import gains
 from tests import control_lib as cl
+from tests.project_data import PLANT_MANIFEST, gainset, manifest_starts
+from tests.reference import APPENDIX_B_PRINTED, appendix_b_polynomial
 
 lib = cl.load()
 F32 = np.float32
@@ -33,8 +35,7 @@ def test_default_calibrations_are_the_appendix_c_and_eq_6_6_values() -> None:
     for k, v in expect.items():
         assert getattr(p, k) == pytest.approx(v, rel=1e-6), k
     # the plant FMU uses the same defaults (its manifest)
-    man = tomllib.loads((cl.REPO / "fmus/models/ExoskeletonPlant/manifest.toml").read_text())
-    starts = {v["name"]: v.get("start") for v in man["variables"]}
+    starts = manifest_starts(PLANT_MANIFEST)
     for ours, theirs in [("arm_gain", "arm_enc_gain"), ("arm_offset", "arm_enc_offset"),
                          ("motor_gain", "motor_enc_gain"), ("motor_offset", "motor_enc_offset"),
                          ("loadcell_gain", "loadcell_gain"), ("loadcell_offset", "loadcell_offset")]:
@@ -127,46 +128,8 @@ def test_incremental_estimator_converges_to_tau_vsm_over_sin() -> None:
 
 # ---- gain sets (Appendix B) -----------------------------------------------------------------
 
-# Appendix B as printed (rounded, B.7 typo corrected), typed from the thesis.
-APPENDIX_B_PRINTED = {
-    "K1": [3.00955479863, 2.26948522723, -0.6046405500, -0.44608102976, -0.0378481374048,
-           0.050393557205, 0.042720383761, 0.008379105155, -0.000551700986, -0.001505553850,
-           -0.0019559224802, -0.00042004441978, -0.0001927435432, 5.6873468403e-05,
-           3.404150708e-05, 7.768978178e-06, 3.925977765e-06, 2.1539784905e-06],
-    "K2": [0.866660933975961, 16.6549030037834, -2.28615642443827, -6.26309227484011,
-           3.90072949202062, -1.14512070267785, 0.758196752918755, -0.287306392844755,
-           -0.296035813759342, 0.209449922775070, -0.0393598394194426, 0.0110744916899031,
-           0.0114616435068732, 0.0119396616266815, -0.0137439691664128, 0.000741491312478,
-           -0.000162036726504, -0.000199182000466, -0.000165152659197, -0.000207185193518,
-           0.000320148346465],
-    "K3": [0.003269005751, -0.00149016998, 0.000621987586, 0.00034080966757, -5.35407771882e-05,
-           -8.5878385351e-05, -3.5938548104e-05, 3.01762836605e-06, 4.2690095203e-06,
-           7.1016788301e-06, 1.7377035242e-06, -5.48962421e-08, -1.92130778515e-07,
-           -1.51357275267e-07, -3.191406921e-07, -3.12953954467e-08, -3.8600114658e-10,
-           3.392442951e-09, 2.70469618135e-09, 2.296794150e-09, 5.89433273531e-09],
-    "K4": [0.14706645545, -0.108697066299, 0.0422367250206, 0.028603138492, -0.00781255170,
-           -0.0045417378394, -0.00323156584, 0.0007039616055, 0.00047697548685, 0.0003056414877,
-           0.00016304279230, -2.811529774e-05, -2.650301471523e-05, -1.4115251339e-05,
-           -1.18512062955e-05, -3.023717266075e-06, 4.00331077015e-07, 5.3178771826e-07,
-           3.05969379498e-07, 1.8643189677e-07, 1.96492621202e-07],
-}
-
-
-def appendix_b_polynomial(name: str, c: list[float], x: float, y: float) -> float:
-    """Eqs. B.2, B.4, B.6, B.8 written out term by term."""
-    if name == "K1":
-        return (c[0] + c[1]*x + c[2]*y + c[3]*x**2 + c[4]*x*y + c[5]*y**2 + c[6]*x**3
-                + c[7]*x**2*y + c[8]*x*y**2 + c[9]*y**3 + c[10]*x**4 + c[11]*x**3*y
-                + c[12]*x**2*y**2 + c[13]*x*y**3 + c[14]*x**5 + c[15]*x**4*y + c[16]*x**3*y**2
-                + c[17]*x**2*y**3)
-    return (c[0] + c[1]*x + c[2]*y + c[3]*x**2 + c[4]*x*y + c[5]*y**2 + c[6]*x**3 + c[7]*x**2*y
-            + c[8]*x*y**2 + c[9]*y**3 + c[10]*x**4 + c[11]*x**3*y + c[12]*x**2*y**2
-            + c[13]*x*y**3 + c[14]*y**4 + c[15]*x**5 + c[16]*x**4*y + c[17]*x**3*y**2
-            + c[18]*x**2*y**3 + c[19]*x*y**4 + c[20]*y**5)
-
-
 def thesis_set() -> gains.GainSet:
-    return gains.load_gainset(gains.GAINSETS_DIR / "thesis_appendix_b.toml")
+    return gainset("thesis_appendix_b")
 
 
 def test_toml_coefficients_agree_with_appendix_b_as_printed() -> None:

@@ -5,10 +5,8 @@ linearisation, and how the Appendix B set relates to an LQR on the corrected pla
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import shutil
-import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -21,18 +19,15 @@ from codegen.gains import GainSet, load_gainset
 from orchestrator.analysis import gain_design as gd
 from orchestrator.common.paths import fmu_path
 from tests.fmi_helpers import Instance
+from tests.project_data import PLANT_MANIFEST, gainset, manifest_starts
 
 REPO = Path(__file__).resolve().parent.parent
-GAINSETS = REPO / "firmware" / "control" / "gainsets"
 
 
-def manifest_starts() -> dict:
+def plant_starts() -> dict:
     """Start values of the plant manifest and the VSM parameters it includes, read as plain
     TOML (not through codegen.manifest, which gain_design uses)."""
-    data = tomllib.loads((REPO / "fmus/models/ExoskeletonPlant/manifest.toml").read_text())
-    starts = {v["name"]: v.get("start") for v in data["variables"]}
-    vsm = tomllib.loads((REPO / "fmus/physics/vsm_parameters.toml").read_text())
-    return starts | {v["name"]: v.get("start") for v in vsm["variables"]}
+    return manifest_starts(PLANT_MANIFEST, "fmus/physics/vsm_parameters.toml")
 
 
 def beta_reference(starts: dict, source: int, convention: int) -> float:
@@ -54,16 +49,10 @@ def design(plant: gd.PlantParameters) -> gd.Design:
     return gd.design(plant)
 
 
-@functools.cache
-def gainset(name: str) -> GainSet:
-    """A committed gain set, read once (GainSet is immutable)."""
-    return load_gainset(GAINSETS / f"{name}.toml")
-
-
 # ---- the plant model of the design ---------------------------------------------------------
 
 def test_parameters_come_from_the_plant_manifest(plant: gd.PlantParameters) -> None:
-    starts = manifest_starts()
+    starts = plant_starts()
     assert plant.J_tot == starts["J_tot"] and plant.J_p == starts["J_p"]
     assert plant.n == starts["n_gear"] and plant.k_t == starts["k_t"]
     assert (plant.eta_wg, plant.eta_mg, plant.eta_g) == (starts["eta_wg"], starts["eta_mg"],
@@ -84,7 +73,7 @@ def test_beta_follows_the_plant_fmu(plant: gd.PlantParameters, source: int,
     """The design's beta for every efficiency_source/efficiency_convention equals the
     re-derivation from the manifest and the plant FMU's own calculated parameter beta."""
     p = dataclasses.replace(plant, efficiency_source=source, efficiency_convention=convention)
-    ref = beta_reference(manifest_starts(), source, convention)
+    ref = beta_reference(plant_starts(), source, convention)
     assert p.beta == pytest.approx(ref, rel=1e-14)
     inst = Instance("ExoskeletonPlant", "2", "ME")
     try:
@@ -107,7 +96,7 @@ def test_linear_model_is_eq_4_3(plant: gd.PlantParameters) -> None:
     p = dataclasses.replace(plant, payload_adds_inertia=False)
     tau_pay_extra, k = 2.0, 3.5
     g_p = p.m_p * p.l_p * p.g + tau_pay_extra
-    beta = beta_reference(manifest_starts(), 1, 1)
+    beta = beta_reference(plant_starts(), 1, 1)
     a_ref = np.array([
         [-(p.B_vsm + p.B_p) / p.J_p, -(p.m_p * p.l_p * p.g + tau_pay_extra + k) / p.J_p, 0,
          k / (p.J_p * p.n)],
@@ -162,6 +151,7 @@ def test_project_gainset_matches_a_fresh_design(design: gd.Design,
                           + "\n".join(problems))
 
 
+@pytest.mark.slow   # a second full design (280-point LQR grid and fit)
 def test_the_comparison_tolerates_rounding_but_not_a_change(design: gd.Design,
                                                             plant: gd.PlantParameters,
                                                             tmp_path: Path) -> None:
@@ -247,7 +237,8 @@ def _margins(s: GainSet, p: gd.PlantParameters, xs: np.ndarray, ys: np.ndarray,
     return cont, disc
 
 
-@pytest.mark.parametrize("ts", [1e-3, 5e-3])   # the FMU default and what the thesis ran
+# the FMU default and what the thesis ran (the second grid run only in the slow suite)
+@pytest.mark.parametrize("ts", [1e-3, pytest.param(5e-3, marks=pytest.mark.slow)])
 def test_project_gainset_is_stable_over_the_grid(plant: gd.PlantParameters, ts: float) -> None:
     """Measured: largest Re -4.38 1/s (grid) / -4.30 (between), |z| 0.9957 at 1 ms, 0.979 at
     5 ms; with the gains clamped at K_vsm(0.55 rad), stiffer VSM up to K_vsm(0.8 rad) = 30.6
@@ -264,6 +255,7 @@ def test_project_gainset_is_stable_over_the_grid(plant: gd.PlantParameters, ts: 
 
 # ---- the Appendix B set: its fitted domain and its stability (issue 12 part 2) ----------------
 
+@pytest.mark.slow   # the fit-limit search: LQRs along the stiffness axis, minutes
 def test_appendix_b_polynomials_follow_the_lqr_up_to_their_domain(
         plant: gd.PlantParameters) -> None:
     """The rule of stiffness_fit_limit (K2 + n K4 against the LQR, tolerance 2x its level in
@@ -350,7 +342,7 @@ def fmu_unstable_points(unzipdir: str, evaluate: Callable[[float, float], list[f
                         masses: np.ndarray, stiff: np.ndarray, extra: dict | None = None
                         ) -> tuple[int, float]:
     """(how many linearisations are unstable with u = -K x, largest real part)."""
-    starts = manifest_starts()
+    starts = plant_starts()
     unstable, worst = 0, -math.inf
     for m in masses:
         x = (m * starts["l_M"] + starts["m_p"] * starts["l_p"]) * starts["g"]  # Eq. 4.20's G_p
@@ -363,6 +355,7 @@ def fmu_unstable_points(unzipdir: str, evaluate: Callable[[float, float], list[f
     return unstable, worst
 
 
+@pytest.mark.slow   # FMU linearisations over the domain, twice
 def test_appendix_b_stabilises_every_fmu_linearisation_in_its_domain(
         plant_unzipped: str) -> None:
     """Issue 12, "done when": the Appendix B gains (clamped to their fitted domain) stabilise
@@ -373,7 +366,7 @@ def test_appendix_b_stabilises_every_fmu_linearisation_in_its_domain(
     masses = np.linspace(0.0, 5.0, 12)
     stiff = np.linspace(s.y_min, s.y_max, 11)
     # the FMU's Jacobian is Eq. 4.3 re-derived (Table 3.4 symbols, beta = 1/(eta_wg n^2))
-    st = manifest_starts()
+    st = plant_starts()
     m, k = 2.5, 7.0
     a, b = fmu_linearisation(plant_unzipped, m, k)
     beta = beta_reference(st, 1, 1)
@@ -397,6 +390,7 @@ def test_appendix_b_stabilises_every_fmu_linearisation_in_its_domain(
 
 # ---- how close an LQR comes to Appendix B (orchestrator/analysis/GAIN_DESIGN.md) -----------------------------
 
+@pytest.mark.slow   # three 280-point LQR grids
 def test_appendix_b_is_close_to_an_lqr_on_the_corrected_plant(plant: gd.PlantParameters) -> None:
     """Median relative error over the 280-point grid: 4.9 % for beta = 1/(eta_wg n^2)
     (K2 + n K4 0.76 %), 8.4 % for 1/(eta_wg eta_mg n^2), 21 % for the old eta_g/n^2 (K2 63 %)."""
@@ -414,6 +408,7 @@ def test_appendix_b_is_close_to_an_lqr_on_the_corrected_plant(plant: gd.PlantPar
     assert old.median_all > 0.15 and old.median_rel[1] > 0.5 and old.k2_nk4 > 0.03
 
 
+@pytest.mark.slow   # beta fit over LQR grids
 def test_free_fit_of_beta_n2(plant: gd.PlantParameters) -> None:
     """The fit recovers a known beta n^2 from LQR gains; on Appendix B it returns ~5.5
     (eta = 0.18 with the dividing convention), near 1/eta_wg = 5.26, far from
