@@ -48,6 +48,7 @@ from pathlib import Path
 import control
 import numpy as np
 from scipy import optimize, signal
+from threadpoolctl import threadpool_limits
 
 from codegen.gains import GAINSETS_DIR, GainSet, load_gainset, monomials
 from codegen.manifest import load_manifest
@@ -68,6 +69,12 @@ X_DEGREE, Y_DEGREE = 7, 5                # x^0..x^7, y^0..y^5 (see fit_polynomia
 # model.c efficiency() / beta_of(): the names of the manifest's integer choices
 EFFICIENCY_SOURCES = {1: "eta_wg", 2: "eta_wg eta_mg", 3: "eta_g"}
 EFFICIENCY_CONVENTIONS = {1: "1/(eta n^2)", 2: "eta/n^2"}
+
+
+# Many small matrices (4x4 Riccati equations, eigenvalues): BLAS threads only contend, as in
+# analysis.stability (measured: the Appendix B domain search 95 s with the default threads
+# on a loaded 2-core machine, 9 s with one).
+_one_blas_thread = threadpool_limits.wrap(limits=1)
 
 
 @dataclass(frozen=True)
@@ -191,6 +198,7 @@ def design_grid(p: PlantParameters) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(tau_pay), k_vsm
 
 
+@_one_blas_thread
 def lqr_grid(p: PlantParameters, xs: Sequence[float], ys: Sequence[float],
              beta: float | None = None) -> np.ndarray:
     """(len(xs), len(ys), 4) LQR gains."""
@@ -244,6 +252,7 @@ class Design:
                          for c in self.coefficients], dtype=float)
 
 
+@_one_blas_thread
 def design(p: PlantParameters | None = None) -> Design:
     p = p or plant_parameters()
     tau_pay, k_vsm = design_grid(p)
@@ -376,6 +385,7 @@ def evaluation_points(d: Design) -> list[tuple[float, float]]:
 EIGENVALUE_RTOL = 1e-3   # committed vs fresh design: closed-loop eigenvalues within 0.1 %
 
 
+@_one_blas_thread
 def gain_tolerance(d: Design, p: PlantParameters, eig_rtol: float = EIGENVALUE_RTOL) -> float:
     """The largest r such that a deviation of every gain by up to r max|K_i| (its range over
     the grid) moves no closed-loop eigenvalue by more than ``eig_rtol`` |lambda| (first order,
@@ -388,6 +398,7 @@ def gain_tolerance(d: Design, p: PlantParameters, eig_rtol: float = EIGENVALUE_R
     return worst
 
 
+@_one_blas_thread
 def compare_gainset(s: GainSet, d: Design, p: PlantParameters,
                     eig_rtol: float = EIGENVALUE_RTOL) -> list[str]:
     """Differences that matter between a committed gain set and a fresh design (empty: the
@@ -454,6 +465,7 @@ def agreement(set_gains: np.ndarray, lqr: np.ndarray, n: float, label: str,
 FIT_OBJECTIVES = ("scaled", "log", "median")
 
 
+@_one_blas_thread
 def fit_beta_n2(set_gains: np.ndarray, p: PlantParameters, xs: Sequence[float],
                 ys: Sequence[float], bounds: tuple[float, float] = (0.3, 30.0),
                 objective: str = "scaled") -> float:
@@ -500,6 +512,7 @@ def k2_nk4_deviation(s: GainSet, p: PlantParameters, xs: Sequence[float], y: flo
     return worst
 
 
+@_one_blas_thread
 def stiffness_fit_limit(s: GainSet, p: PlantParameters, step: float = 0.05,
                         y_stop: float = 40.0) -> FitLimit:
     """The K_vsm up to which the polynomials of ``s`` follow the LQR (Eq. 4.22) on plant p.
@@ -534,6 +547,7 @@ def stiffness_fit_limit(s: GainSet, p: PlantParameters, step: float = 0.05,
     return FitLimit(limit, tol, interior, np.array(prof_y), np.array(prof_e))
 
 
+@_one_blas_thread
 def stability_over(evaluate: Callable[[float, float], Sequence[float]], p: PlantParameters,
                    masses: np.ndarray, stiffnesses: np.ndarray, ts: Sequence[float] = (1e-3, 5e-3)
                    ) -> tuple[np.ndarray, np.ndarray]:
@@ -552,6 +566,7 @@ def _fmt(v: float) -> str:
     return f"{v:.3g}" if abs(v) >= 1e-3 else f"{v:.2e}"
 
 
+@_one_blas_thread
 def comparison_report(p: PlantParameters | None = None, s: GainSet | None = None) -> str:
     """The numbers of orchestrator/analysis/GAIN_DESIGN.md "What the Appendix B set follows from" (markdown)."""
     p = p or plant_parameters()
