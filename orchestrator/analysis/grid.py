@@ -74,6 +74,7 @@ from orchestrator.analysis.thesis_matrices import (
     low_level_margin,
     variants,
 )
+from orchestrator.common.errors import not_utf8
 from orchestrator.common.paths import BUILD_DIR, REPO_ROOT
 
 GRIDS_DIR = Path(__file__).resolve().parent / "grids"
@@ -131,7 +132,9 @@ def _axis(name: str, spec: Any, where: str) -> np.ndarray:
 def load_grid(path: Path) -> Grid:
     where = str(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise StabilityError(f"{where}: {not_utf8(exc)}") from None
     except tomllib.TOMLDecodeError as exc:
         raise StabilityError(f"{where}: not valid TOML: {exc}") from exc
     g = raw.get("grid")
@@ -193,8 +196,8 @@ def grid_files() -> dict[str, Path]:
     out = {}
     for p in sorted(GRIDS_DIR.glob("*.toml")):
         try:
-            name = tomllib.loads(p.read_text())["grid"]["name"]
-        except (tomllib.TOMLDecodeError, KeyError):
+            name = tomllib.loads(p.read_text(encoding="utf-8"))["grid"]["name"]
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError, KeyError):
             continue
         out[name] = p
     return out

@@ -70,6 +70,7 @@ import numpy as np
 import scipy.linalg
 from threadpoolctl import threadpool_limits
 
+from orchestrator.common.errors import ExoError
 from orchestrator.common.paths import fmu_path
 
 SCHEMES = ("exo_payload", "adaptive", "human_payload")
@@ -96,7 +97,7 @@ LINEARISATION_PARAMETERS: dict[str, float | int | bool] = {
 }
 
 
-class StabilityError(ValueError):
+class StabilityError(ExoError, ValueError):
     """Bad input to the stability engine (the message names the parameter)."""
 
 

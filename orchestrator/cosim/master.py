@@ -26,6 +26,7 @@ import numpy as np
 
 from codegen import cbuild
 from codegen.cbuild import SharedLibrary
+from orchestrator.common.errors import ExoError
 from orchestrator.common.paths import BUILD_DIR, REPO_ROOT
 from orchestrator.cosim.system import Ref, System
 
@@ -52,7 +53,7 @@ default, ``simulate(..., options=0)`` runs the plain path (kept to measure again
 ALL_OPTIONS = sum(OPTIONS.values())
 
 
-class MasterError(RuntimeError):
+class MasterError(ExoError, RuntimeError):
     """The native loop stopped with an error (its message names the FMU and the time)."""
 
 

@@ -37,15 +37,18 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from orchestrator.common import memory
+from orchestrator.common.errors import ExoError
 
-class SignalError(ValueError):
+
+class SignalError(ExoError, ValueError):
     """A signal or noise description that cannot be built (names the field and why)."""
 
 
@@ -91,6 +94,10 @@ REQUIRED: dict[str, set[str]] = {
 }
 
 
+_SAMPLED = frozenset({"sine", "chirp", "poly5"})
+"""Sources sampled on the ``signal_step`` grid (the others are exact tables)."""
+
+
 def _num(spec: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
     if key not in spec:
         if default is None:
@@ -102,9 +109,23 @@ def _num(spec: Mapping[str, Any], key: str, where: str, default: float | None = 
     return float(val)
 
 
-def _grid(t0: float, t1: float, dt: float) -> np.ndarray:
+def _grid(t0: float, t1: float, dt: float, where: str = "signal") -> np.ndarray:
     n = max(2, math.ceil((t1 - t0) / dt - 1e-9) + 1)
+    if (why := memory.too_large(2 * n, f"{where}: its table over {t0:g} .. {t1:g} s every "
+                                f"{dt:g} s has {memory.count(n)} points")) is not None:
+        raise SignalError(f"{why}; raise signal_step or shorten the run")
     return np.linspace(t0, t0 + (n - 1) * dt, n)
+
+
+def _check_span(t0: float, t1: float, dt: float | None, where: str) -> None:
+    """A table needs a finite run (and a finite positive grid step): refuse it otherwise,
+    instead of sampling NaN (the run's own settings carry the problem)."""
+    if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+        raise SignalError(f"{where}: not sampled, the run has no valid start and stop time "
+                          f"(start {t0!r}, stop {t1!r})")
+    if dt is not None and not (math.isfinite(dt) and dt > 0):
+        raise SignalError(f"{where}: not sampled, the signal step must be a number > 0, got "
+                          f"{dt!r}")
 
 
 def signal_table(spec: Mapping[str, Any], t0: float, t1: float, dt: float, where: str,
@@ -120,6 +141,7 @@ def signal_table(spec: Mapping[str, Any], t0: float, t1: float, dt: float, where
                           f"{', '.join(sorted(allowed - {'type', 'to'}))})")
     for key in sorted(REQUIRED[kind] - set(spec)):
         raise SignalError(f"{where}: a {kind} signal needs '{key}'")
+    _check_span(t0, t1, dt if kind in _SAMPLED else None, where)
 
     if kind == "constant":
         return Table(np.array([t0]), np.array([_num(spec, "value", where)]), "zoh")
@@ -141,7 +163,7 @@ def signal_table(spec: Mapping[str, Any], t0: float, t1: float, dt: float, where
     if kind == "csv":
         return _csv_table(spec, where, base_dir)
 
-    t = _grid(t0, t1, dt)
+    t = _grid(t0, t1, dt, where)
     if kind == "sine":
         if "frequency" in spec and "omega" in spec:
             raise SignalError(f"{where}: give 'frequency' (Hz) or 'omega' (rad/s), not both")
@@ -189,26 +211,85 @@ def _csv_table(spec: Mapping[str, Any], where: str, base_dir: Path | None) -> Ta
     path = Path(str(spec["file"]))
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
-    if not path.is_file():
-        raise SignalError(f"{where}: CSV file {path} does not exist")
     tcol, col = str(spec.get("time_column", "time")), str(spec["column"])
     mode = spec.get("interpolation", "linear")
     if mode not in ("linear", "zoh"):
         raise SignalError(f"{where}: interpolation must be 'linear' or 'zoh', got {mode!r}")
-    with open(path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        names = reader.fieldnames or []
-        for c in (tcol, col):
-            if c not in names:
-                raise SignalError(f"{where}: {path} has no column {c!r} (columns: "
-                                  f"{', '.join(names)})")
-        rows = [(float(r[tcol]), float(r[col])) for r in reader]
+    data = read_csv(path, where, (tcol, col))
+    data.check_times(tcol, where)
+    return Table(data.column(tcol), data.column(col), mode)
+
+
+@dataclass(frozen=True)
+class CsvData:
+    """The numbers of a CSV file (:func:`read_csv`): column names, rows x columns, and the
+    line of the file each row came from."""
+
+    path: Path
+    names: list[str]
+    values: np.ndarray
+    lines: list[int]
+
+    def column(self, name: str) -> np.ndarray:
+        return self.values[:, self.names.index(name)].copy()
+
+    def check_times(self, tcol: str, where: str) -> None:
+        """The time column increases strictly (names the first row that does not)."""
+        t = self.values[:, self.names.index(tcol)]
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if len(bad):
+            k = int(bad[0])
+            raise SignalError(f"{where}: {self.path}: column {tcol!r} must increase strictly; "
+                              f"row {self.lines[k + 1]} ({t[k + 1]!r}) does not come after row "
+                              f"{self.lines[k]} ({t[k]!r})")
+
+
+def read_csv(path: Path, where: str, columns: Sequence[str] | None = None) -> CsvData:
+    """A CSV file with a header row: the numbers of its rows (:class:`CsvData`). Names the
+    file and the row (counted from 1, the header being row 1) of every problem: a missing
+    file, text that is not UTF-8, a row with fewer or more cells than the header, a cell that
+    is not a number. ``columns``: the columns that must exist and hold numbers (default:
+    all; the others are NaN)."""
+    if not path.is_file():
+        raise SignalError(f"{where}: CSV file {path} does not exist")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            # (line number, cells) of every row that is not blank
+            rows = [(reader.line_num, r) for r in reader if any(c.strip() for c in r)]
+    except UnicodeDecodeError as exc:
+        raise SignalError(f"{where}: {path} is not UTF-8 text (byte {exc.object[exc.start]:#04x}"
+                          f" at offset {exc.start})") from None
+    except (OSError, csv.Error) as exc:
+        raise SignalError(f"{where}: cannot read {path}: {exc}") from None
     if not rows:
+        raise SignalError(f"{where}: {path} is empty (expected a header row of column names)")
+    names = [c.strip() for c in rows[0][1]]
+    wanted = list(names) if columns is None else list(columns)
+    for c in wanted:
+        if c not in names:
+            raise SignalError(f"{where}: {path} has no column {c!r} (columns: "
+                              f"{', '.join(names)})")
+    idx = [names.index(c) for c in wanted]
+    values = np.full((len(rows) - 1, len(names)), np.nan)
+    for k, (line, row) in enumerate(rows[1:]):
+        if len(row) != len(names):
+            raise SignalError(f"{where}: {path} row {line}: {len(row)} "
+                              f"cell{'' if len(row) == 1 else 's'}, the header has "
+                              f"{len(names)} ({', '.join(names)})")
+        for j in idx:
+            cell = row[j]
+            try:
+                values[k, j] = float(cell)
+            except ValueError:
+                raise SignalError(f"{where}: {path} row {line}, column {names[j]!r}: {cell!r} "
+                                  "is not a number") from None
+            if not math.isfinite(values[k, j]):
+                raise SignalError(f"{where}: {path} row {line}, column {names[j]!r}: {cell!r} "
+                                  "is not a finite number")
+    if not len(values):
         raise SignalError(f"{where}: {path} has no data rows")
-    data = np.array(rows)
-    if np.any(np.diff(data[:, 0]) <= 0):
-        raise SignalError(f"{where}: {path}: column {tcol!r} must increase strictly")
-    return Table(data[:, 0].copy(), data[:, 1].copy(), mode)
+    return CsvData(path, names, values, [line for line, _ in rows[1:]])
 
 
 @dataclass(frozen=True)
@@ -228,8 +309,13 @@ def band_limited_noise(spec: NoiseSpec, t0: float, t1: float) -> Table:
         raise SignalError(f"noise cut-off must be > 0 Hz, got {spec.cutoff}")
     if not spec.oversample >= 1.0:
         raise SignalError("noise oversample must be >= 1")
+    _check_span(t0, t1, None, "noise")
     fs = spec.oversample * 2.0 * spec.cutoff
     n = max(4, math.ceil((t1 - t0) * fs) + 2)
+    # white samples, their spectrum (complex, n/2) and the filtered copy: ~4 values a point
+    if (why := memory.too_large(4 * n, f"noise: {memory.count(n)} samples at {fs:g} Hz over "
+                                f"{t1 - t0:g} s")) is not None:
+        raise SignalError(f"{why}; lower the cut-off or oversample, or shorten the run")
     rng = np.random.Generator(np.random.PCG64(spec.seed))
     # variance of white samples so that the band-limited output has spec.variance
     white_var = spec.variance * fs / (2.0 * spec.cutoff)

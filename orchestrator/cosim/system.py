@@ -75,6 +75,8 @@ from typing import Any
 
 from fmpy import read_model_description
 
+from orchestrator.common import memory
+from orchestrator.common.errors import ExoError, not_utf8
 from orchestrator.common.paths import FMU_DIR
 from orchestrator.cosim.signals import (
     NoiseSpec,
@@ -85,7 +87,7 @@ from orchestrator.cosim.signals import (
 )
 
 
-class SystemDescriptionError(ValueError):
+class SystemDescriptionError(ExoError, ValueError):
     """A system description that does not hold together; ``problems`` lists every one."""
 
     def __init__(self, source: str, problems: list[str]) -> None:
@@ -220,8 +222,23 @@ def apply_overrides(raw: dict[str, Any], overrides: Sequence[str]) -> dict[str, 
             if owner not in fmus:
                 known = ", ".join(sorted(fmus)) or "none"
                 raise SystemDescriptionError("--set", [f"{lhs!r}: no FMU {owner!r} in the system ({known})"])
+            _check_not_driven(data, lhs.strip())
             fmus[owner].setdefault("parameters", {})[key] = value
     return data
+
+
+def _check_not_driven(raw: Mapping[str, Any], target: str) -> None:
+    """``--set FMU.INPUT`` on an input that a connection or a signal drives would be
+    overwritten by it from the start: an error, not a value silently ignored."""
+    drivers = [f"the connection from {c.get('from')}" for c in raw.get("connections", [])
+               if isinstance(c, dict) and c.get("to") == target]
+    drivers += [f"a {s.get('type')} signal" for s in raw.get("signals", [])
+                if isinstance(s, dict) and s.get("to") == target]
+    if drivers:
+        raise SystemDescriptionError("--set", [
+            (f"{target!r}: this input is driven by {' and '.join(drivers)}, which sets it at "
+            "every step; a value given here would be ignored (set the value at its source, or "
+            "remove the connection or signal)")])
 
 
 def _closest(name: str, options: Sequence[str]) -> str:
@@ -360,9 +377,12 @@ def load_system(path: str | Path, overrides: Sequence[str] = ()) -> System:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise SystemDescriptionError(str(path), [f"cannot read: {exc}"]) from exc
+    except UnicodeDecodeError as exc:
+        raise SystemDescriptionError(str(path), [not_utf8(exc)]) from None
     except tomllib.TOMLDecodeError as exc:
         raise SystemDescriptionError(str(path), [f"not valid TOML: {exc}"]) from exc
     return build_system(apply_overrides(raw, overrides), source=path)
+
 
 
 def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
@@ -382,6 +402,7 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
     _check_sample_periods(fmus, problems)
     record = _read_record(raw, fmus, problems)
     events = _read_events(raw, fmus, run, problems)
+    _check_result_size(run, record, problems)
     sysd = dict(raw.get("system", {}))
     system = System(
         name=str(sysd.get("name", source.stem if source else "system")),
@@ -411,6 +432,21 @@ class _Settings:
     atol: float
     max_step: float
     solver: str
+
+
+def _check_result_size(run: _Settings, record: Sequence[Ref], problems: list[str]) -> None:
+    """The result array (time and the recorded variables at every output instant) fits in
+    memory: refused before anything is allocated, with the number of rows and the bytes."""
+    span, dt = run.stop - run.start, run.output_interval
+    if not (math.isfinite(span) and span > 0 and math.isfinite(dt) and dt > 0):
+        return
+    rows = math.floor(span / dt + 1e-9) + 1
+    cols = len(record) + 1
+    why = memory.too_large(rows * cols, f"system: the output grid has {memory.count(rows)} "
+                           f"rows ((stop - start) / output_interval = {span:g} s / {dt:g} s) "
+                           f"x {cols} columns")
+    if why is not None:
+        problems.append(f"{why}; raise output_interval or shorten the run")
 
 
 def _check_top_level_keys(raw: Mapping[str, Any], problems: list[str]) -> None:
@@ -776,7 +812,7 @@ def _set_schedule(system: System, problems: list[str]) -> None:
         problems.append(str(exc))
 
 
-class AlgebraicLoopError(ValueError):
+class AlgebraicLoopError(ExoError, ValueError):
     """Connections and direct feedthrough close a loop; ``loop`` lists its variables."""
 
     def __init__(self, loop: list[str]) -> None:

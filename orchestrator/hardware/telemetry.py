@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
 import struct
 import time
@@ -24,6 +25,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from orchestrator.common.errors import ExoError
 from orchestrator.common.paths import REPO_ROOT
 
 PROTOCOL_HEADER = REPO_ROOT / "firmware" / "due" / "due_protocol.h"
@@ -31,8 +33,13 @@ PROTOCOL_HEADER = REPO_ROOT / "firmware" / "due" / "due_protocol.h"
 _WIRE = {"u8": "B", "u16": "H", "u32": "I", "i32": "i", "f32": "f"}
 
 
-class ProtocolError(ValueError):
+class ProtocolError(ExoError, ValueError):
     """A frame or command that the protocol rejects."""
+
+
+class LinkError(ExoError, RuntimeError):
+    """The serial link to the board: the port cannot be opened, or the board does not answer
+    or refuses a command."""
 
 
 # ---- the protocol declaration, read from the firmware header ---------------------------
@@ -348,7 +355,15 @@ def record(port: str, out: Path, duration: float, baud: int = 921600,
         serial_factory = serial.Serial
     reader = FrameReader()
     rec = Recording()
-    with serial_factory(port, baudrate=baud, timeout=0.05) as link:
+    try:
+        link_cm = serial_factory(port, baudrate=baud, timeout=0.05)
+    except (OSError, ValueError) as exc:   # serial.SerialException is an OSError
+        code = exc.errno if isinstance(exc, OSError) else None
+        reason = os.strerror(code) if isinstance(code, int) and code > 0 else str(exc)
+        raise LinkError(f"cannot open the serial port {port}: {reason} (is the board "
+                        "connected? `python -m serial.tools.list_ports` lists the ports)"
+                        ) from None
+    with link_cm as link:
         for seq, (name, args) in enumerate(commands):
             link.write(encode_frame(encode_command(seq, name, *args, proto=proto)))
             deadline = time.monotonic() + 1.0
@@ -357,9 +372,9 @@ def record(port: str, out: Path, duration: float, baud: int = 921600,
                     rec.add(payload, proto)
             got = [a for a in rec.acks if a[0] == seq & 0xFF]
             if not got:
-                raise RuntimeError(f"no acknowledgement of {name} from {port} within 1 s")
+                raise LinkError(f"no acknowledgement of {name} from {port} within 1 s")
             if got[-1][2] != "ok":
-                raise RuntimeError(f"the board refused {name}{args}: {got[-1][2]}")
+                raise LinkError(f"the board refused {name}{args}: {got[-1][2]}")
         t_end = time.monotonic() + duration
         while time.monotonic() < t_end:
             for payload in reader.feed(link.read(4096)):

@@ -11,10 +11,11 @@ from pathlib import Path
 import numpy as np
 from fmpy import read_model_description, simulate_fmu
 
+from orchestrator.common.errors import ExoError
 from orchestrator.common.paths import fmu_path
 
 
-class SimulationError(RuntimeError):
+class SimulationError(ExoError, RuntimeError):
     """An FMU run failed; the message names the FMU and the reason."""
 
 

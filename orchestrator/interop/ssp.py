@@ -55,6 +55,7 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
+from orchestrator.common.errors import ExoError, not_utf8
 from orchestrator.common.paths import BUILD_DIR
 from orchestrator.cosim.system import (
     FmuInstance,
@@ -84,7 +85,7 @@ EXO_SYSTEM_ANNOTATION = "org.exo-toolchain.system"
 EXO_UNEXPORTED_ANNOTATION = "org.exo-toolchain.unexported"
 
 
-class SspExportError(ValueError):
+class SspExportError(ExoError, ValueError):
     """The system cannot be exported (the message names the problem)."""
 
 
@@ -154,6 +155,8 @@ def load_exportable(source: str | Path, overrides: Sequence[str] = (), run: str 
     if path.suffix == ".toml":
         try:
             raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as exc:
+            raise SystemDescriptionError(str(path), [not_utf8(exc)]) from None
         except tomllib.TOMLDecodeError as exc:
             raise SystemDescriptionError(str(path), [f"not valid TOML: {exc}"]) from exc
         if "scenario" not in raw:

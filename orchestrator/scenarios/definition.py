@@ -119,6 +119,7 @@ from typing import Any
 
 import numpy as np
 
+from orchestrator.common.errors import ExoError, not_utf8
 from orchestrator.cosim.system import SystemDescriptionError, apply_overrides, build_system
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "library"
@@ -139,7 +140,7 @@ PANEL_KEYS = {"y", "labels", "ylabel", "hlines", "metrics", "mask", "split", "yl
               "chirp_gain"}
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ExoError, ValueError):
     """A scenario file that does not hold together; ``problems`` lists every problem."""
 
     def __init__(self, source: str, problems: list[str]) -> None:
@@ -296,6 +297,8 @@ def scenario_files(directory: Path = SCENARIO_DIR) -> dict[str, Path]:
     for path in sorted(directory.glob("*.toml")):
         try:
             header = tomllib.loads(path.read_text(encoding="utf-8")).get("scenario", {})
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(str(path), [not_utf8(exc)]) from None
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError(str(path), [f"not valid TOML: {exc}"]) from exc
         name = str(header.get("name", path.stem))
@@ -334,6 +337,8 @@ def load_scenario(name: str | Path, overrides: Sequence[str] = (),
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ScenarioError(str(path), [f"cannot read: {exc}"]) from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(str(path), [not_utf8(exc)]) from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), [f"not valid TOML: {exc}"]) from exc
     return build_scenario(raw, path, overrides)

@@ -101,21 +101,36 @@ def _seed(r: dict[str, Any], verdict: str | None) -> str:
 
 
 def collect(results: Path) -> list[tuple[str, Path, dict[str, Any] | None, str | None]]:
-    """(name, directory, metrics document or None, error or None) per scenario directory."""
+    """(name, directory, metrics document or None, error or None) per scenario directory:
+    the subdirectories of ``results`` (what ``exo scenario run --all`` writes), or ``results``
+    itself when it is one scenario's directory (``exo scenario run NAME --out DIR``)."""
     found = []
+    if (one := _scenario_dir(results)) is not None:
+        return [one]
     for d in sorted(p for p in results.iterdir() if p.is_dir()):
-        doc, err = None, None
-        if (d / "metrics.json").is_file():
-            doc = json.loads((d / "metrics.json").read_text())
-            if "comparison" not in doc:
-                continue
-        elif (d / "error.txt").is_file():
-            err = (d / "error.txt").read_text().strip()
-        else:
-            continue
-        name = doc["comparison"]["name"] if doc else d.name
-        found.append((name, d, doc, err))
+        if (entry := _scenario_dir(d)) is not None:
+            found.append(entry)
     return found
+
+
+def _scenario_dir(d: Path) -> tuple[str, Path, dict[str, Any] | None, str | None] | None:
+    """(name, directory, metrics document or None, error or None) of one scenario's
+    result directory, None when ``d`` is not one."""
+    doc, err = None, None
+    if (d / "metrics.json").is_file():
+        try:
+            doc = json.loads((d / "metrics.json").read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            err = f"{d / 'metrics.json'} is not a readable metrics document: {exc}"
+            return d.name, d, None, err
+        if not isinstance(doc, dict) or "comparison" not in doc:
+            return None
+    elif (d / "error.txt").is_file():
+        err = (d / "error.txt").read_text(errors="replace").strip()
+    else:
+        return None
+    name = doc["comparison"]["name"] if doc else d.name
+    return name, d, doc, err
 
 
 def write_report(results: Path = BUILD_DIR / "scenarios", out: Path | None = None,
@@ -131,7 +146,9 @@ def write_report(results: Path = BUILD_DIR / "scenarios", out: Path | None = Non
     figdir.mkdir(exist_ok=True)
     entries = collect(results)
     if not entries:
-        raise FileNotFoundError(f"no scenario results (metrics.json) under {results}")
+        raise FileNotFoundError(f"no scenario results (metrics.json) under {results}: expected "
+                                "one scenario's directory (its metrics.json) or a directory of "
+                                "them (`exo scenario run --all --out DIR`)")
 
     summary = []
     body = []

@@ -67,12 +67,13 @@ from typing import Any
 
 import numpy as np
 
+from orchestrator.common.errors import ExoError, not_utf8
 from orchestrator.common.paths import BUILD_DIR
 
 STATISTICS = ("final", "max_abs", "rms", "mean", "min", "max")
 
 
-class SweepError(ValueError):
+class SweepError(ExoError, ValueError):
     """A sweep file is invalid (the message names the file and the field)."""
 
 
@@ -105,7 +106,9 @@ def load_sweep(path: str | Path) -> Sweep:
     if not path.is_file():
         raise FileNotFoundError(f"sweep file {path} does not exist")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SweepError(f"{where}: {not_utf8(exc)}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{where}: not valid TOML: {exc}") from exc
     s = raw.get("sweep")
