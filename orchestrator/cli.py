@@ -1,4 +1,9 @@
-"""The ``exo`` command line."""
+"""The ``exo`` command line.
+
+Every command reports a failure as ``exo <command>: <message>`` on stderr, never as a Python
+traceback (``exo --traceback <command> ...`` shows it), and exits 2 for a usage error, 1 for
+any other failure (orchestrator/common/errors.py).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from orchestrator import __version__
+from orchestrator.common.errors import ExoError, UsageError, explain
 from orchestrator.common.paths import BUILD_DIR
 
 
@@ -72,7 +79,8 @@ def _scenario_run(args: argparse.Namespace) -> int:
     from orchestrator.scenarios.run import run_many
 
     if args.all == bool(args.names):
-        raise ValueError("exo scenario run: give scenario names or --all (not both)")
+        raise UsageError("give scenario names or --all (not both); `exo scenario list` "
+                         "lists the names")
     names = list(scenario_files()) if args.all else args.names
     root = Path(args.out) if args.out else BUILD_DIR / "scenarios"
     # one scenario with --out: its results go into that directory itself (nothing else in it
@@ -113,14 +121,122 @@ def _build_native(args: argparse.Namespace) -> int:
     return 0
 
 
+_FMU_ONLY = ("interface", "step_size", "start_value", "input_file", "output_variables",
+             "log_fmi_calls")
+"""``exo simulate`` options that apply to one FMU only (their dest names)."""
+_BOTH = {"start_time": "start", "stop_time": "stop", "output_interval": "output_interval",
+         "relative_tolerance": "rtol", "absolute_tolerance": "atol", "solver": "solver"}
+"""``exo simulate`` options that apply to a system file too, as ``--set system.KEY``."""
+
+
 def _simulate(args: argparse.Namespace) -> int:
+    if Path(args.system).suffix.lower() == ".fmu":
+        return _simulate_fmu(args)
     from orchestrator.cosim.master import run_system
 
+    given = [f"--{d.replace('_', '-')}" for d in _FMU_ONLY if getattr(args, d)]
+    if given:
+        raise UsageError(f"{', '.join(given)} appl{'y' if len(given) > 1 else 'ies'} to one FMU "
+                         "(exo simulate MODEL.fmu); for a system file set values with --set "
+                         "FMU.VARIABLE=VALUE")
+    sets = [f'system.{key}="{getattr(args, d)}"' if d == "solver" else
+            f"system.{key}={getattr(args, d)!r}"
+            for d, key in _BOTH.items() if getattr(args, d) is not None]
     out = Path(args.out) if args.out else BUILD_DIR / "simulate" / Path(args.system).stem
-    result, metrics = run_system(args.system, out, args.set)
+    result, metrics = run_system(args.system, out, [*sets, *args.set])
     print(f"exo simulate: {Path(args.system).name}: {result.time[-1] - result.time[0]:g} s "
           f"simulated in {result.wall_time:.3g} s ({result.real_time_factor:.0f}x real time)")
     print(f"exo simulate: results in {out.resolve()} (metrics: {metrics.name})")
+    return 0
+
+
+def _simulate_fmu(args: argparse.Namespace) -> int:
+    from orchestrator.cosim import single_fmu
+
+    opts = single_fmu.Options(
+        interface=args.interface, start_time=args.start_time, stop_time=args.stop_time,
+        output_interval=args.output_interval, step_size=args.step_size,
+        start_values=[*args.start_value, *args.set],
+        input_file=Path(args.input_file) if args.input_file else None,
+        output_variables=args.output_variables,
+        relative_tolerance=args.relative_tolerance, absolute_tolerance=args.absolute_tolerance,
+        solver=args.solver,
+        log_fmi_calls=Path(args.log_fmi_calls) if args.log_fmi_calls else None)
+    fmu = Path(args.system)
+    out = Path(args.out) if args.out else BUILD_DIR / "simulate" / fmu.stem
+    run = single_fmu.run(fmu, out, opts)
+    for note in run.description.notes:
+        print(f"exo simulate: note: {note}", file=sys.stderr)
+    res, system = run.result, run.system
+    kind = "Co-Simulation" if run.description.interface == "cs" else "Model Exchange"
+    inst = system.fmus[run.description.instance]
+    print(f"exo simulate: {fmu.name} (FMI {inst.fmi_version}.0, {kind}"
+          + (f", step {inst.period:g} s" if inst.period else f", {system.integrator}")
+          + f"): {system.start:g} .. {system.stop:g} s, {len(res.time)} rows of "
+          f"{len(res.values)} variables, in {res.wall_time:.3g} s")
+    if opts.log_fmi_calls is not None:
+        print(f"exo simulate: FMI calls logged to {opts.log_fmi_calls.resolve()}")
+    print(f"exo simulate: results in {out.resolve()} ({run.timeseries.name}, .csv, "
+          f"{run.metrics.name})")
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from orchestrator.cosim import fmu_info
+
+    doc = fmu_info.info(args.fmu)
+    if args.json:
+        import json
+
+        print(json.dumps(doc, indent=2, default=str))
+    else:
+        print(fmu_info.format_info(doc))
+    return 0
+
+
+class ValidationFailed(ExoError):
+    """``exo validate`` found problems (the message lists them)."""
+
+
+def _validate(args: argparse.Namespace) -> int:
+    path = Path(args.file)
+    if path.suffix.lower() == ".fmu":
+        from orchestrator.cosim import fmu_info
+
+        res = fmu_info.validate(path)
+        for note in res.notes:
+            print(f"{path}: note: {note}")
+        if not res.ok:
+            n = len(res.problems)
+            raise ValidationFailed(f"{path}: {n} problem{'s' if n > 1 else ''}:\n  "
+                                   + "\n  ".join(res.problems))
+        md = fmu_info.info(path)
+        kinds = " and ".join(i["name"] for i in md["interfaces"]) or "no interface"
+        print(f"{path}: valid (FMI {md['fmi_version']}, {kinds}; FMPy's validation and exo's "
+              "checks)")
+        return 0
+    if path.suffix.lower() != ".toml":
+        raise UsageError(f"{path}: give an FMU (.fmu), a system or a scenario file (.toml)")
+    import tomllib
+
+    try:
+        is_scenario = "scenario" in tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        is_scenario = False      # load_system names the problem
+    if is_scenario:
+        from orchestrator.scenarios.definition import load_scenario
+
+        sc = load_scenario(path, args.set)
+        print(f"{path}: valid scenario {sc.name} ({len(sc.runs)} run"
+              f"{'s' if len(sc.runs) > 1 else ''}, {len(sc.metrics)} metrics)")
+        return 0
+    from orchestrator.cosim.system import load_system
+
+    system = load_system(path, args.set)
+    print(f"{path}: valid system {system.name} ({len(system.fmus)} FMUs, "
+          f"{len(system.connections)} connections, {len(system.signals)} signals, "
+          f"{len(system.noise)} noise sources, {len(system.events)} events; solver "
+          f"{system.integrator})")
     return 0
 
 
@@ -130,7 +246,11 @@ def _telemetry_record(args: argparse.Namespace) -> int:
     commands = []
     for spec in args.command or []:
         name, *vals = spec.split(":")
-        commands.append((name.upper(), tuple(float(v) for v in vals if v)))
+        try:
+            commands.append((name.upper(), tuple(float(v) for v in vals if v)))
+        except ValueError:
+            raise UsageError(f"--command {spec!r}: the arguments after NAME must be numbers "
+                             "(NAME[:ARG:...], e.g. set_mode:0)") from None
     out = Path(args.out)
     metrics = telemetry.record(args.port, out, args.duration, baud=args.baud,
                                control_hz=args.rate, commands=commands)
@@ -208,10 +328,100 @@ def _sweep_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="exo", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+def _version() -> str:
+    import platform
 
+    import fmpy
+
+    return f"exo {__version__} (FMPy {fmpy.__version__}, Python {platform.python_version()})"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: print the versions and exit (FMPy imported only then)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(_version())
+        parser.exit()
+
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    from orchestrator.cosim.system import SOLVERS
+
+    sim = sub.add_parser(
+        "simulate", help="co-simulate a system description (TOML) or run one FMU",
+        description="Co-simulate a system file, or run one FMU alone with the options of "
+        "fmusim and FMPy (defaults from the FMU's DefaultExperiment; interface: "
+        "Co-Simulation when the FMU offers it, else Model Exchange, as fmusim chooses). "
+        "Examples: exo simulate examples/systems/plant_arm.toml --stop-time 2; "
+        "exo simulate build/fmus/fmi2/HumanArm.fmu --interface me --start-value tau_h=0.5; "
+        "exo simulate build/fmus/fmi3/ExoskeletonPlant.fmu --stop-time 1 "
+        "--log-fmi-calls calls.log")
+    sim.add_argument("system", metavar="SYSTEM.toml|MODEL.fmu",
+                     help="system file (e.g. examples/systems/plant_arm.toml) or an FMU "
+                     "(e.g. build/fmus/fmi2/HumanArm.fmu)")
+    sim.add_argument("--out", default=None, help="output directory "
+                     "(default build/simulate/<system or FMU name>)")
+    sim.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                     help="system file: override FMU.PARAMETER=VALUE or system.KEY=VALUE; "
+                     "FMU: the same as --start-value NAME=VALUE (repeatable)")
+    both = sim.add_argument_group("run settings (an FMU, or a system file as --set system.KEY)")
+    both.add_argument("--start-time", type=float, default=None, metavar="T",
+                      help="start time in s (default: DefaultExperiment startTime, else 0; "
+                      "system: [system] start)")
+    both.add_argument("--stop-time", type=float, default=None, metavar="T",
+                      help="stop time in s (default: DefaultExperiment stopTime, else start + 1; "
+                      "system: [system] stop)")
+    both.add_argument("--output-interval", type=float, default=None, metavar="DT",
+                      help="interval of the recorded rows in s (default: DefaultExperiment "
+                      "stepSize, else (stop - start) / 500; system: [system] output_interval)")
+    both.add_argument("--relative-tolerance", type=float, default=None, metavar="RTOL",
+                      help="relative tolerance of the ME solver (default: DefaultExperiment "
+                      "tolerance, else 1e-6)")
+    both.add_argument("--absolute-tolerance", type=float, default=None, metavar="ATOL",
+                      help="absolute tolerance, times each state's nominal (default 1e-8)")
+    both.add_argument("--solver", choices=SOLVERS, default=None,
+                      help="integrator of the Model Exchange states (default auto: cvode, or "
+                      "ros23 when CS FMUs sample ME ones)")
+    one = sim.add_argument_group("one FMU (MODEL.fmu)")
+    one.add_argument("--interface", choices=("me", "cs"), default=None,
+                     help="Model Exchange (integrated by the master) or Co-Simulation (the "
+                     "FMU steps itself); default cs when the FMU offers it, else me")
+    one.add_argument("--step-size", type=float, default=None, metavar="H",
+                     help="CS: communication step in s (default: the output interval, or the "
+                     "DefaultExperiment stepSize of a fixed-step FMU); ME: the solver's "
+                     "largest step")
+    one.add_argument("--start-value", action="append", default=[], metavar="NAME=VALUE",
+                     help="start value of a parameter, input or variable with an exact start, "
+                     "e.g. k=2 (TOML scalars: 2, 1e-3, true; repeatable)")
+    one.add_argument("--input-file", default=None, metavar="CSV",
+                     help="inputs over time: a CSV with a header, the first column the time, "
+                     "the others named after inputs (continuous Real inputs interpolated "
+                     "linearly, the others held)")
+    one.add_argument("--output-variables", action="extend", nargs="+", default=None,
+                     metavar="NAME", help="variables to record (names, or comma-separated; "
+                     "default: the outputs)")
+    one.add_argument("--log-fmi-calls", default=None, metavar="FILE",
+                     help="write every FMI call with its arguments and status to FILE")
+    sim.set_defaults(func=_simulate)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="exo", description="The exoskeleton FMU/Modelica toolchain: build the FMUs, "
+        "simulate a system or one FMU, inspect and validate FMUs, run the seeds' scenarios, "
+        "stability grids and sweeps, export SSP, talk to the board.",
+        epilog="A failure prints `exo COMMAND: message` and exits 1 (2 for a usage error); "
+        "`exo --traceback COMMAND ...` shows the Python traceback.")
+    parser.add_argument("--version", action=_VersionAction,
+                        help="print the versions of exo, FMPy and Python and exit")
+    parser.add_argument("--traceback", action="store_true",
+                        help="on an error, show the Python traceback (for bug reports)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     build = sub.add_parser("build", help="build artefacts")
     build_sub = build.add_subparsers(dest="what", required=True)
     fmus = build_sub.add_parser("fmus", help="generate, compile and zip the model FMUs")
@@ -224,13 +434,22 @@ def make_parser() -> argparse.ArgumentParser:
     native.add_argument("--force", action="store_true", help="rebuild even if up to date")
     native.set_defaults(func=_build_native)
 
-    sim = sub.add_parser("simulate", help="co-simulate a system description (TOML)")
-    sim.add_argument("system", help="system file (e.g. examples/systems/plant_arm.toml)")
-    sim.add_argument("--out", default=None, help="output directory "
-                     "(default build/simulate/<system>)")
-    sim.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
-                     help="override FMU.PARAMETER=VALUE or system.KEY=VALUE (repeatable)")
-    sim.set_defaults(func=_simulate)
+    _add_simulate(sub)
+    info = sub.add_parser("info", help="what an FMU is: FMI version, interfaces, platforms, "
+                          "default experiment, variables")
+    info.add_argument("fmu", metavar="MODEL.fmu",
+                      help="the FMU (e.g. build/fmus/fmi2/ExoskeletonPlant.fmu)")
+    info.add_argument("--json", action="store_true", help="print a JSON document instead")
+    info.set_defaults(func=_info)
+    val = sub.add_parser("validate", help="check an FMU (FMPy's validation and exo's checks) "
+                         "or a system or scenario file; exit 1 with the problems")
+    val.add_argument("file", metavar="MODEL.fmu|SYSTEM.toml",
+                     help="an FMU (e.g. build/fmus/fmi3/HumanArm.fmu), a system file (e.g. "
+                     "examples/systems/plant_arm.toml) or a scenario file")
+    val.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                     help="system or scenario file: check with FMU.PARAMETER=VALUE or "
+                     "system.KEY=VALUE overrides (repeatable)")
+    val.set_defaults(func=_validate)
 
     scen = sub.add_parser("scenario", help="the seeds' experiments (orchestrator/scenarios/library)")
     scen_sub = scen.add_subparsers(dest="what", required=True)
@@ -252,7 +471,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="run the default demo")
     demo.add_argument("--out", default=str(BUILD_DIR / "demo"), help="output directory")
-    demo.add_argument("--fmi-version", choices=("2", "3"), default="2")
+    demo.add_argument("--fmi-version", choices=("2", "3"), default="2",
+                      help="FMI version of the FMUs the experiments run (default 2)")
     demo.add_argument("--no-scenarios", action="store_true",
                       help="only the section 3.2.3 experiments (no scenario suite, no report)")
     demo.set_defaults(func=_demo)
@@ -263,7 +483,8 @@ def make_parser() -> argparse.ArgumentParser:
     rec.add_argument("--port", required=True, help="serial port of the telemetry link")
     rec.add_argument("--out", default=str(BUILD_DIR / "telemetry"), help="output directory")
     rec.add_argument("--duration", type=float, default=10.0, help="seconds to record")
-    rec.add_argument("--baud", type=int, default=921600)
+    rec.add_argument("--baud", type=int, default=921600,
+                     help="baud rate of the serial link (default 921600, the firmware's)")
     rec.add_argument("--rate", type=float, default=None,
                      help="control rate in Hz (default: from the board's boot frame, else 1000)")
     rec.add_argument("--command", action="append",
@@ -271,7 +492,8 @@ def make_parser() -> argparse.ArgumentParser:
     rec.set_defaults(func=_telemetry_record)
 
     pil_p = sub.add_parser("pil", help="processor in the loop: firmware ELF in an emulated Cortex-M3")
-    pil_p.add_argument("--elf", default=str(BUILD_DIR / "firmware" / "exo_due.elf"))
+    pil_p.add_argument("--elf", default=str(BUILD_DIR / "firmware" / "exo_due.elf"),
+                       help="firmware ELF (default build/firmware/exo_due.elf, `make firmware`)")
     pil_p.add_argument("--trace", help="simulation result (Parquet/CSV) with the raw sensor outputs "
                        "(default: record one from a co-simulation of --scenario)")
     pil_p.add_argument("--scenario", default="thesis.gslqr_robustness_m0",
@@ -279,7 +501,8 @@ def make_parser() -> argparse.ArgumentParser:
     pil_p.add_argument("--generated", action="store_true",
                        help="a generated trace (--steps, --seed) instead of a co-simulation")
     pil_p.add_argument("--steps", type=int, default=1000, help="samples of the recorded or generated trace")
-    pil_p.add_argument("--seed", type=int, default=0)
+    pil_p.add_argument("--seed", type=int, default=0,
+                       help="seed of the generated trace (--generated)")
     pil_p.add_argument("--modes", nargs="*", help="modes by preset name (gslqr_constant ... position; default: all)")
     pil_p.add_argument("--cost-every", type=int, default=10, help="count the cost of every n-th step")
     pil_p.add_argument("--out", default=str(BUILD_DIR / "pil"), help="output directory")
@@ -298,7 +521,7 @@ def make_parser() -> argparse.ArgumentParser:
     sweep = sub.add_parser("sweep", help="batch parameter sweeps")
     sweep_sub = sweep.add_subparsers(dest="what", required=True)
     sweep_run = sweep_sub.add_parser("run", help="run (or resume) a sweep file")
-    sweep_run.add_argument("spec", help="sweep TOML (e.g. examples/sweeps/vsm_variants.toml)")
+    sweep_run.add_argument("spec", help="sweep TOML (e.g. examples/sweeps/vsm_variants_plant.toml)")
     sweep_run.add_argument("--out", default=None, help="output directory "
                            "(default build/sweeps/<name>)")
     sweep_run.add_argument("--workers", type=int, default=None,
@@ -324,12 +547,22 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``exo`` command; argparse exits 2 on a usage error of the command line itself,
+    every other failure is printed as ``exo <command>: <message>`` (exit 2 for a usage error,
+    1 otherwise)."""
     args = make_parser().parse_args(argv)
+    command = " ".join(w for w in (args.command, getattr(args, "what", None)) if w)
     try:
         return int(args.func(args))
-    except (FileNotFoundError, ValueError, RuntimeError) as exc:
-        print(f"exo: error: {exc}", file=sys.stderr)
-        return 1
+    except KeyboardInterrupt:
+        print(f"exo {command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # every failure becomes a message (module docstring)
+        if args.traceback:
+            raise
+        message, code, _ = explain(exc)
+        print(f"exo {command}: {message}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":
