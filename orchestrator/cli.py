@@ -421,7 +421,7 @@ def make_parser() -> argparse.ArgumentParser:
                         help="print the versions of exo, FMPy and Python and exit")
     parser.add_argument("--traceback", action="store_true",
                         help="on an error, show the Python traceback (for bug reports)")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="exo_command", required=True, metavar="COMMAND")
     build = sub.add_parser("build", help="build artefacts")
     build_sub = build.add_subparsers(dest="what", required=True)
     fmus = build_sub.add_parser("fmus", help="generate, compile and zip the model FMUs")
@@ -551,7 +551,7 @@ def main(argv: list[str] | None = None) -> int:
     every other failure is printed as ``exo <command>: <message>`` (exit 2 for a usage error,
     1 otherwise)."""
     args = make_parser().parse_args(argv)
-    command = " ".join(w for w in (args.command, getattr(args, "what", None)) if w)
+    command = " ".join(w for w in (args.exo_command, getattr(args, "what", None)) if w)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:

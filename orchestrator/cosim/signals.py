@@ -240,8 +240,8 @@ class CsvData:
         if len(bad):
             k = int(bad[0])
             raise SignalError(f"{where}: {self.path}: column {tcol!r} must increase strictly; "
-                              f"row {self.lines[k + 1]} ({t[k + 1]!r}) does not come after row "
-                              f"{self.lines[k]} ({t[k]!r})")
+                              f"row {self.lines[k + 1]} ({float(t[k + 1])!r}) does not come after row "
+                              f"{self.lines[k]} ({float(t[k])!r})")
 
 
 def read_csv(path: Path, where: str, columns: Sequence[str] | None = None) -> CsvData:
