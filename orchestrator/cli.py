@@ -132,6 +132,9 @@ _BOTH = {"start_time": "start", "stop_time": "stop", "output_interval": "output_
 def _simulate(args: argparse.Namespace) -> int:
     if Path(args.system).suffix.lower() == ".fmu":
         return _simulate_fmu(args)
+    if Path(args.system).suffix.lower() == ".ssp":
+        raise UsageError(f"{args.system}: SSP import is not implemented yet (exo ssp export "
+                         "writes SSP); give a system file (.toml) or an FMU (.fmu)")
     from orchestrator.cosim.master import run_system
 
     given = [f"--{d.replace('_', '-')}" for d in _FMU_ONLY if getattr(args, d)]
@@ -216,7 +219,9 @@ def _validate(args: argparse.Namespace) -> int:
               "checks)")
         return 0
     if path.suffix.lower() != ".toml":
-        raise UsageError(f"{path}: give an FMU (.fmu), a system or a scenario file (.toml)")
+        what = " (SSP validation is not implemented yet)" if path.suffix.lower() == ".ssp" else ""
+        raise UsageError(f"{path}: give an FMU (.fmu), a system or a scenario file (.toml)"
+                         f"{what}")
     import tomllib
 
     try:

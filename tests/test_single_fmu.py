@@ -175,6 +175,11 @@ def test_input_file_problems_are_named(tmp_path, capsys) -> None:
     assert f"--input-file {csv} column 'String_input': 'String_input' is a String input" in err
     assert ("'Float64_fixed_parameter' is a parameter, not an input (set it with --start-value "
             "Float64_fixed_parameter=VALUE)") in err
+    csv.write_text("time,Float64_continuous_input\n0,1\n")
+    rc, _, err = exo(capsys, "simulate", fmu, "--interface", "me", "--input-file", csv,
+                     "--start-value", "Float64_continuous_input=2")
+    assert rc == 1 and ("--start-value Float64_continuous_input: this input is driven by "
+                        "--input-file column 'Float64_continuous_input'") in err
     csv.write_text("time,Float64_continuous_input\n0,1\n1\n")
     rc, _, err = exo(capsys, "simulate", fmu, "--interface", "me", "--input-file", csv)
     assert rc == 1 and f"--input-file: {csv} row 3: 1 cell, the header has 2" in err

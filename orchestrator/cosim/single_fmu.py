@@ -155,6 +155,11 @@ def describe(fmu: str | Path, opts: Options | None = None) -> Description:
     if opts.input_file is not None:
         desc.raw["signals"] = _input_signals(Path(opts.input_file), variables, inst, desc,
                                              problems)
+        for sig in desc.raw["signals"]:
+            if sig["column"] in params:
+                problems.append(f"--start-value {sig['column']}: this input is driven by "
+                                f"--input-file column {sig['column']!r}, which sets it at "
+                                "every step; a value given here would be ignored")
     desc.raw["record"] = {"variables": _record(md, variables, opts.output_variables, inst,
                                                desc, problems)}
     if problems:
