@@ -216,6 +216,8 @@ def test_cs_step_size_and_output_variables(tmp_path, capsys) -> None:
                      "--step-size", "0.001", "--output-interval", "0.01",
                      "--output-variables", "theta_p,omega_p", "--out", tmp_path)
     assert rc == 0 and "step 0.001 s" in out
+    rc, _, err = exo(capsys, "simulate", fmu, "--step-size", "0", "--out", tmp_path / "x")
+    assert rc == 1 and "--step-size (the Co-Simulation period) must be a number > 0" in err
     res = table(tmp_path, "ExoskeletonPlant")
     assert list(res) == ["time", "theta_p", "omega_p"] and len(res["time"]) == 51
     cfg = read_config(tmp_path / "ExoskeletonPlant.parquet")

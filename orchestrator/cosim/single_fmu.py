@@ -147,6 +147,7 @@ def describe(fmu: str | Path, opts: Options | None = None) -> Description:
     sysd = _settings(md, opts, interface, spec, problems)
     desc = Description(raw={"system": sysd, "fmus": {inst: spec}}, instance=inst,
                        interface=interface)
+    desc.where[f"fmus.{inst}: 'period'"] = "--step-size (the Co-Simulation period)"
     params: dict[str, Any] = {}
     for item in opts.start_values:
         _add_start_value(item, variables, params, desc, problems)
