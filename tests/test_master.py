@@ -196,7 +196,9 @@ def test_sampled_controller_matches_discrete_closed_form(test_fmus: dict, solver
             x[k + 1] = ad * x[k] + bd * u[k]
     np.testing.assert_allclose(res["plant.x"], x, atol=1e-8)
     np.testing.assert_allclose(res["ctrl.u"], u, atol=1e-8)
-    assert res.stats["cs_steps"] == round(2.0 / h) + 1     # t = 0, h, ..., stop
+    # DoStep at t = 0, h, ..., stop - h: none at the stop time (it would step past it; issue
+    # 14), the last row's u is the controller's output for the inputs at the stop time
+    assert res.stats["cs_steps"] == round(2.0 / h)
 
 
 @pytest.mark.parametrize("solver", ["ros23", "ros34pw2"])

@@ -5,11 +5,16 @@
  * instance, the FMU library's fmi3* functions and what FMI 2.0 passes in separate calls
  * (fmi2SetupExperiment's tolerance and times go to fmi3EnterInitializationMode).  The value
  * types the master exchanges map as Real = Float64, Integer = Int32 (the same C type here),
- * Boolean = fmi3Boolean (bool, converted element by element); other FMI 3.0 types are
- * rejected by the system loader before a run.  Status codes are the same numbers in both
- * versions (OK .. Fatal).  Co-Simulation runs without event mode and without early return,
- * which is the FMI 2.0 behaviour the master expects; an FMU that asks to terminate in
- * fmi3DoStep or fmi3CompletedIntegratorStep reports it the FMI 2.0 way.
+ * Boolean = fmi3Boolean (bool, converted element by element); Float64 arrays are read and
+ * written whole (get_real_array / set_real_array: fmi3Get/SetFloat64 with nValues); other
+ * FMI 3.0 types are rejected by the system loader before a run.  Status codes are the same
+ * numbers in both versions (OK .. Fatal).  Co-Simulation runs without event mode and without
+ * early return, which is the FMI 2.0 behaviour the master expects.  An FMU that asks to
+ * terminate in fmi3DoStep (terminateSimulation = true) is reported the FMI 2.0 way: the
+ * adapter returns fmi2Discard, and the status queries answer fmi2Terminated = true and
+ * fmi2LastSuccessfulTime = the fmi3DoStep's lastSuccessfulTime.  fmi3_adapter_call_name
+ * gives the FMI 3.0 name of every call, so the master's messages name fmi3DoStep, not
+ * fmi2DoStep.
  */
 #define _POSIX_C_SOURCE 200809L
 
@@ -56,6 +61,8 @@ typedef struct {
     char name[128];
     fmi3Boolean tolerance_defined, stop_defined;
     fmi3Float64 tolerance, start, stop;
+    int terminated;               /* the last fmi3DoStep asked to terminate */
+    fmi3Float64 last_time;        /* ... and its lastSuccessfulTime */
 } Fmi3Wrap;
 
 #define W(c) ((Fmi3Wrap *)(c))
@@ -255,17 +262,92 @@ static fmi2Status a_completed_integrator_step(fmi2Component c, fmi2Boolean no_se
 
 static fmi2Status a_do_step(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior)
 {
+    Fmi3Wrap *w = W(c);
     fmi3Boolean event = fmi3False, term = fmi3False, early = fmi3False;
-    fmi3Float64 last = t;
-    const fmi3Status st = W(c)->fns->do_step(W(c)->inst, t, h, no_set_prior != fmi2False,
-                                             &event, &term, &early, &last);
-    if (st <= fmi3Warning && (term || early)) {
-        log_bridge(W(c), fmi3Error, "logStatusError",
-                   term ? "fmi3DoStep: the FMU asked to terminate the simulation"
-                        : "fmi3DoStep: returned early although early return was not allowed");
+    fmi3Float64 last = t + h;
+    const fmi3Status st = w->fns->do_step(w->inst, t, h, no_set_prior != fmi2False, &event,
+                                          &term, &early, &last);
+    w->terminated = 0;
+    w->last_time = last;
+    if (st == fmi3Discard) {           /* the step did not complete: up to lastSuccessfulTime */
+        w->terminated = term != fmi3False;
+        return fmi2Discard;
+    }
+    if (st > fmi3Warning) return (fmi2Status)st;
+    if (term) {                        /* FMI 2.0's way: Discard, then fmi2Terminated */
+        w->terminated = 1;
+        return fmi2Discard;
+    }
+    if (early) {
+        log_bridge(w, fmi3Error, "logStatusError",
+                   "fmi3DoStep returned early (earlyReturn = true) although the master "
+                   "instantiated it with earlyReturnAllowed = false");
         return fmi2Error;
     }
     return (fmi2Status)st;
+}
+
+static fmi2Status a_get_boolean_status(fmi2Component c, const fmi2StatusKind kind,
+                                       fmi2Boolean *value)
+{
+    if (kind != fmi2Terminated) return fmi2Discard;
+    *value = W(c)->terminated ? fmi2True : fmi2False;
+    return fmi2OK;
+}
+
+static fmi2Status a_get_real_status(fmi2Component c, const fmi2StatusKind kind,
+                                    fmi2Real *value)
+{
+    if (kind != fmi2LastSuccessfulTime) return fmi2Discard;
+    *value = W(c)->last_time;
+    return fmi2OK;
+}
+
+static fmi2Status a_get_real_array(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                   fmi2Real values[], size_t nvalues)
+{
+    return (fmi2Status)W(c)->fns->get_float64(W(c)->inst, vr, nvr, values, nvalues);
+}
+
+static fmi2Status a_set_real_array(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                   const fmi2Real values[], size_t nvalues)
+{
+    return (fmi2Status)W(c)->fns->set_float64(W(c)->inst, vr, nvr, values, nvalues);
+}
+
+const char *fmi3_adapter_call_name(ExoFmiCall call, int me)
+{
+    switch (call) {
+    case EXO_CALL_INSTANTIATE:
+        return me ? "fmi3InstantiateModelExchange" : "fmi3InstantiateCoSimulation";
+    case EXO_CALL_FREE_INSTANCE: return "fmi3FreeInstance";
+    case EXO_CALL_SETUP_EXPERIMENT:          /* its arguments go to the next call */
+    case EXO_CALL_ENTER_INIT: return "fmi3EnterInitializationMode";
+    case EXO_CALL_EXIT_INIT: return "fmi3ExitInitializationMode";
+    case EXO_CALL_TERMINATE: return "fmi3Terminate";
+    case EXO_CALL_GET_REAL: return "fmi3GetFloat64";
+    case EXO_CALL_GET_INTEGER: return "fmi3GetInt32";
+    case EXO_CALL_GET_BOOLEAN: return "fmi3GetBoolean";
+    case EXO_CALL_SET_REAL: return "fmi3SetFloat64";
+    case EXO_CALL_SET_INTEGER: return "fmi3SetInt32";
+    case EXO_CALL_SET_BOOLEAN: return "fmi3SetBoolean";
+    case EXO_CALL_SET_TIME: return "fmi3SetTime";
+    case EXO_CALL_SET_STATES: return "fmi3SetContinuousStates";
+    case EXO_CALL_GET_STATES: return "fmi3GetContinuousStates";
+    case EXO_CALL_GET_NOMINALS: return "fmi3GetNominalsOfContinuousStates";
+    case EXO_CALL_GET_DERIVATIVES: return "fmi3GetContinuousStateDerivatives";
+    case EXO_CALL_GET_EVENT_INDICATORS: return "fmi3GetEventIndicators";
+    case EXO_CALL_ENTER_EVENT_MODE: return "fmi3EnterEventMode";
+    case EXO_CALL_NEW_DISCRETE_STATES: return "fmi3UpdateDiscreteStates";
+    case EXO_CALL_ENTER_CONTINUOUS_TIME_MODE: return "fmi3EnterContinuousTimeMode";
+    case EXO_CALL_COMPLETED_INTEGRATOR_STEP: return "fmi3CompletedIntegratorStep";
+    case EXO_CALL_DO_STEP:
+    case EXO_CALL_GET_BOOLEAN_STATUS:        /* fmi3DoStep's terminateSimulation */
+    case EXO_CALL_GET_REAL_STATUS:           /* fmi3DoStep's lastSuccessfulTime */
+        return "fmi3DoStep";
+    case EXO_CALL_COUNT: break;
+    }
+    return "an FMI 3.0 function";
 }
 
 void fmi3_adapter_unload(void *fns)
@@ -346,6 +428,10 @@ void *fmi3_adapter_load(void *lib, int me, Fmi2Api *api, char *err, size_t err_l
         api->completed_integrator_step = a_completed_integrator_step;
     } else {
         api->do_step = a_do_step;
+        api->get_boolean_status = a_get_boolean_status;
+        api->get_real_status = a_get_real_status;
     }
+    api->get_real_array = a_get_real_array;
+    api->set_real_array = a_set_real_array;
     return f;
 }

@@ -16,7 +16,17 @@
  *    instants of the Co-Simulation FMUs as stop times (time events);
  *  - Co-Simulation FMUs are stepped at their sample instants t0 + k h (integer k, no drift)
  *    with the inputs at that instant; their outputs are held (zero-order hold) until their
- *    next step;
+ *    next step (exo_master_set_cs_outputs: held from t, the default, or read before the
+ *    step as the values at t); no step goes past the stop time: the last one is shortened
+ *    to end on it, and none is made at it;
+ *  - an FMU that asks to terminate (terminateSimulation of fmi2NewDiscreteStates /
+ *    fmi3UpdateDiscreteStates or of CompletedIntegratorStep; fmi2DoStep returning
+ *    fmi2Discard with fmi2GetBooleanStatus(fmi2Terminated), fmi3DoStep's
+ *    terminateSimulation) ends the run where it got to, with the outputs there and the
+ *    reason (exo_master_stop_reason); a failure ends it with the rows recorded so far, the
+ *    message naming the FMU, the FMI function by its version's own name, the status in
+ *    words and the FMU's last message (exo_master_error), and the time
+ *    (exo_master_error_time);
  *  - signals and noise are tables (time, value) interpolated by zero-order hold or linearly;
  *  - the requested variables are written at the output instants t0 + j dt_out into a
  *    row-major array the caller owns (values at an event instant are the ones after it);
@@ -102,7 +112,10 @@
 #define ERR_LEN 2048
 
 enum { KIND_ME = 0, KIND_CS = 1 };
-enum { TYPE_REAL = 0, TYPE_INTEGER = 1, TYPE_BOOLEAN = 2 };
+enum { TYPE_REAL = 0, TYPE_INTEGER = 1, TYPE_BOOLEAN = 2,
+       TYPE_REAL_ELEMENT = 3 };      /* an element of a Float64 array (FMI 3.0): its "value
+                                         reference" is the master's element number, see
+                                         exo_master_add_array */
 enum { TABLE_ZOH = 0, TABLE_LINEAR = 1 };
 enum {
     OPT_STATE_SLOTS = 1,
@@ -148,6 +161,12 @@ typedef struct {
     double next_event_time;       /* ME: FMU time event, INFINITY if none */
     int fmi3;                     /* an FMI 3.0 FMU: api holds the fmi3_adapter.c adapters */
     void *fns3;                   /* FMI 3.0: its functions (fmi3_adapter_load) */
+    int cs_step_end;              /* CS: the outputs after DoStep(t, h) are the values at t + h
+                                     (read before the step at t + h), not the answer to the
+                                     sample at t held from t (exo_master_set_cs_outputs) */
+    int failed;                   /* the worst status it returned: fmi2Error (no more calls
+                                     but fmi2FreeInstance) or fmi2Fatal (none at all) */
+    int terminated;               /* CS: it asked to terminate (no more steps or inputs) */
 } Fmu;
 
 typedef struct {
@@ -156,6 +175,17 @@ typedef struct {
     int mode;
     size_t cursor;
 } Table;
+
+/* A Float64 array variable of an FMI 3.0 FMU, read and written whole; its elements are the
+   master's element numbers first .. first + n - 1 (TYPE_REAL_ELEMENT references).  Writes
+   of some elements send the whole array: the others from `value` (the start values, then
+   whatever the master wrote last). */
+typedef struct {
+    int fmu;
+    unsigned vr;
+    size_t n, first;
+    double *value;
+} ArrayVar;
 
 typedef struct {
     int fmu;
@@ -199,7 +229,17 @@ typedef struct {
 
 struct Master {
     char error[ERR_LEN];
+    double error_time;            /* the time of the failing call (NAN: not known) */
+    char stop_reason[ERR_LEN];    /* why the run ended before its stop time ("" if it did
+                                     not): an FMU asked to terminate */
     char last_log[ERR_LEN];
+    int last_log_fmu;             /* the FMU that logged last_log */
+    ArrayVar *arrays;
+    size_t n_arrays, cap_arrays;
+    size_t *element_array;        /* element number -> its array */
+    size_t n_elements, cap_elements;
+    double *rec_cache;            /* rec_plan order: the recorded values of CS FMUs with
+                                     cs_step_end, read at their communication points */
     Fmu *fmus;
     size_t n_fmus, cap_fmus;
     Table *tables;
@@ -258,19 +298,26 @@ typedef struct Master Master;
 
 /* ---- errors and logging --------------------------------------------------------------- */
 
-static void set_error(Master *m, const char *fmt, ...)
+/* The error message; an FMU's last warning or error message (logged by the FMU the message
+   is about, if fmu >= 0) is appended as the reason it gave. */
+static void set_error_fmu(Master *m, int fmu, const char *fmt, ...)
 {
     va_list ap;
     char buf[ERR_LEN];
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
     va_end(ap);
-    if (m->last_log[0]) {
-        snprintf(m->error, sizeof m->error, "%.1000s (FMU log: %.1000s)", buf, m->last_log);
+    if (m->last_log[0] && (fmu < 0 || m->last_log_fmu == fmu)) {
+        snprintf(m->error, sizeof m->error, "%.1000s; the FMU's message: %.1000s", buf,
+                 m->last_log);
+    } else if (fmu >= 0) {
+        snprintf(m->error, sizeof m->error, "%.1900s (the FMU logged no message)", buf);
     } else {
         snprintf(m->error, sizeof m->error, "%s", buf);
     }
 }
+
+#define set_error(m, ...) set_error_fmu((m), -1, __VA_ARGS__)
 
 static void fmu_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                        fmi2String category, fmi2String message, ...)
@@ -285,17 +332,68 @@ static void fmu_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2St
     va_end(ap);
     snprintf(f->master->last_log, sizeof f->master->last_log, "%s: %s",
              instance ? instance : f->name, text);
+    f->master->last_log_fmu = (int)(f - f->master->fmus);
 }
 
-static int check(Master *m, Fmu *f, fmi2Status st, const char *call, double t)
+/* The FMI 2.0 functions behind the calls of the table (fmi_api.h); FMI 3.0 FMUs name
+   theirs through fmi3_adapter_call_name. */
+static const char *const FMI2_CALL_NAMES[EXO_CALL_COUNT] = {
+    "fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment",
+    "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
+    "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2SetReal", "fmi2SetInteger",
+    "fmi2SetBoolean", "fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetContinuousStates",
+    "fmi2GetNominalsOfContinuousStates", "fmi2GetDerivatives", "fmi2GetEventIndicators",
+    "fmi2EnterEventMode", "fmi2NewDiscreteStates", "fmi2EnterContinuousTimeMode",
+    "fmi2CompletedIntegratorStep", "fmi2DoStep", "fmi2GetBooleanStatus", "fmi2GetRealStatus",
+};
+
+static const char *call_name(const Fmu *f, ExoFmiCall call)
 {
+    if (f->fmi3) return fmi3_adapter_call_name(call, f->kind == KIND_ME);
+    return call >= 0 && call < EXO_CALL_COUNT ? FMI2_CALL_NAMES[call] : "an FMI 2.0 function";
+}
+
+/* "fmi3Error" and what it means for the run */
+static void status_text(const Fmu *f, fmi2Status st, char *buf, size_t len)
+{
+    static const char *const names[] = {"OK", "Warning", "Discard", "Error", "Fatal",
+                                        "Pending"};
+    static const char *const meaning[] = {
+        "", "", "the FMU could not carry out the call",
+        "the FMU failed; this instance cannot go on",
+        "the FMU failed fatally; none of its instances can go on",
+        "the FMU wants to finish the step asynchronously, which the master does not do"};
+    const int k = (int)st;
+    if (k < 0 || k > 5) {
+        snprintf(buf, len, "the status %d, which FMI %s does not define", k,
+                 f->fmi3 ? "3.0" : "2.0");
+        return;
+    }
+    snprintf(buf, len, "%s%s (%s)", f->fmi3 ? "fmi3" : "fmi2", names[k], meaning[k]);
+}
+
+/* Remember how badly an FMU failed (what may still be called at the end of the run). */
+static void note_status(Fmu *f, fmi2Status st)
+{
+    if (st >= fmi2Error && st <= fmi2Fatal && (int)st > f->failed) f->failed = (int)st;
+}
+
+/* 0, or -1 with the message "FMU 'NAME': fmi3DoStep failed at t = ... with fmi3Error (...)"
+   when the call returned worse than a warning. */
+static int check(Master *m, Fmu *f, fmi2Status st, ExoFmiCall call, double t)
+{
+    char what[160];
     if (st <= fmi2Warning) return 0;
-    set_error(m, "FMU '%s': %s returned status %d at t = %.9g", f->name, call, (int)st, t);
+    note_status(f, st);
+    status_text(f, st, what, sizeof what);
+    set_error_fmu(m, (int)(f - m->fmus), "FMU '%s': %s failed at t = %.9g with %s", f->name,
+                  call_name(f, call), t, what);
+    m->error_time = t;
     return -1;
 }
 
-#define CHECK(f, call, t) \
-    do { if (check(m, (f), (call), #call, (t))) return -1; } while (0)
+#define CHECK(f, call, expr, t) \
+    do { if (check(m, (f), (expr), (call), (t))) return -1; } while (0)
 
 /* ---- growable arrays ------------------------------------------------------------------ */
 
@@ -318,7 +416,11 @@ static int grow(void **p, size_t *cap, size_t need, size_t size)
 EXO_API Master *exo_master_new(void)
 {
     Master *m = (Master *)calloc(1, sizeof(Master));
-    if (m) m->opt = OPT_ALL;
+    if (m) {
+        m->opt = OPT_ALL;
+        m->error_time = NAN;
+        m->last_log_fmu = -1;
+    }
     return m;
 }
 
@@ -356,6 +458,65 @@ EXO_API int exo_master_set_solver(Master *m, int solver)
 EXO_API const char *exo_master_error(const Master *m)
 {
     return m->error;
+}
+
+/* The time of the FMI call the last error is about (NAN when it is not about one). */
+EXO_API double exo_master_error_time(const Master *m)
+{
+    return m->error_time;
+}
+
+/* Why the last run ended before its stop time: "FMU 'NAME' asked to terminate ..." ("" if
+   it ran to the stop time). */
+EXO_API const char *exo_master_stop_reason(const Master *m)
+{
+    return m->stop_reason;
+}
+
+/* A Co-Simulation FMU's outputs: step_end = 0 (default), the outputs after DoStep(t, h) are
+   its answer to the sample at t, held from t on (a sampled controller: computed at the
+   sample, output from the sample); step_end = 1, they are the FMU's values at t + h (FMI's
+   reading, for models run as Co-Simulation): the master reads outputs at every communication
+   point t after setting the inputs and before DoStep(t, h), records and passes them on from
+   t, and reads them once more at the end of the run. */
+EXO_API int exo_master_set_cs_outputs(Master *m, int fmu, int step_end)
+{
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus) {
+        set_error(m, "no FMU %d", fmu);
+        return -1;
+    }
+    m->fmus[fmu].cs_step_end = step_end != 0;
+    return 0;
+}
+
+/* An FMI 3.0 Float64 array variable (value reference vr, n elements in row-major order,
+   start the values it starts from, n of them or NULL for zeros) of FMU fmu.  Returns the
+   element number of its first element; element k is that number + k, used as the value
+   reference of a TYPE_REAL_ELEMENT variable (slots, ports, records, start values,
+   parameter changes).  -1 on error. */
+EXO_API int exo_master_add_array(Master *m, int fmu, unsigned vr, size_t n, const double *start)
+{
+    ArrayVar *a;
+    size_t k;
+    if (fmu < 0 || (size_t)fmu >= m->n_fmus || n == 0) {
+        set_error(m, "array variable: bad FMU index %d or size %zu", fmu, n);
+        return -1;
+    }
+    if (grow((void **)&m->arrays, &m->cap_arrays, m->n_arrays + 1, sizeof(ArrayVar)) ||
+        grow((void **)&m->element_array, &m->cap_elements, m->n_elements + n, sizeof(size_t)))
+        return -1;
+    a = &m->arrays[m->n_arrays];
+    a->fmu = fmu;
+    a->vr = vr;
+    a->n = n;
+    a->first = m->n_elements;
+    a->value = (double *)calloc(n, sizeof(double));
+    if (!a->value) return -1;
+    if (start) memcpy(a->value, start, n * sizeof(double));
+    for (k = 0; k < n; ++k) m->element_array[m->n_elements + k] = m->n_arrays;
+    m->n_elements += n;
+    m->n_arrays++;
+    return (int)a->first;
 }
 
 EXO_API int exo_master_add_fmu(Master *m, const char *name, const char *lib_path,
@@ -456,7 +617,7 @@ EXO_API int exo_master_add_port(Master *m, int fmu, int type, unsigned vr, int s
     p->src_slot = src_slot;
     p->table = table;
     p->noise = noise;
-    p->discrete = type != TYPE_REAL;
+    p->discrete = type == TYPE_INTEGER || type == TYPE_BOOLEAN;
     return (int)m->n_ports++;
 }
 
@@ -566,30 +727,131 @@ static double table_value(Master *m, int id, double x)
 
 /* ---- value transfer ------------------------------------------------------------------- */
 
+static ExoFmiCall get_call(int type)
+{
+    return type == TYPE_INTEGER ? EXO_CALL_GET_INTEGER
+           : type == TYPE_BOOLEAN ? EXO_CALL_GET_BOOLEAN : EXO_CALL_GET_REAL;
+}
+
+static ExoFmiCall set_call(int type)
+{
+    return type == TYPE_INTEGER ? EXO_CALL_SET_INTEGER
+           : type == TYPE_BOOLEAN ? EXO_CALL_SET_BOOLEAN : EXO_CALL_SET_REAL;
+}
+
+/* The elements el[0..n) (element numbers, exo_master_add_array) of FMU fmu's Float64
+   arrays: each array they fall into is read whole (one call per array and run of elements
+   in it). */
+static fmi2Status get_elements(Master *m, Fmu *f, const fmi2ValueReference *el, size_t n,
+                               double *out, size_t *bad)
+{
+    size_t k = 0;
+    while (k < n) {
+        const ArrayVar *a = &m->arrays[m->element_array[el[k]]];
+        const fmi2Status st = f->api.get_real_array(f->c, &a->vr, 1, a->value, a->n);
+        if (st > fmi2Warning) {
+            *bad = k;
+            return st;
+        }
+        while (k < n && m->element_array[el[k]] == (size_t)(a - m->arrays)) {
+            out[k] = a->value[el[k] - a->first];
+            ++k;
+        }
+    }
+    return fmi2OK;
+}
+
+/* Write the elements el[0..n) with the values v: each array they fall into is sent whole,
+   its other elements with the values written before (or the start values). */
+static fmi2Status set_elements(Master *m, Fmu *f, const fmi2ValueReference *el,
+                               const double *v, size_t n, size_t *bad)
+{
+    size_t k = 0;
+    while (k < n) {
+        ArrayVar *a = &m->arrays[m->element_array[el[k]]];
+        const size_t k0 = k;
+        fmi2Status st;
+        double old[BATCH_MAX];
+        while (k < n && m->element_array[el[k]] == (size_t)(a - m->arrays)) {
+            old[k - k0] = a->value[el[k] - a->first];
+            a->value[el[k] - a->first] = v[k];
+            ++k;
+        }
+        st = f->api.set_real_array(f->c, &a->vr, 1, a->value, a->n);
+        if (st > fmi2Warning) {       /* a rejected set stores nothing: keep the old values */
+            size_t j;
+            for (j = k0; j < k; ++j) a->value[el[j] - a->first] = old[j - k0];
+            *bad = k0;
+            return st;
+        }
+    }
+    return fmi2OK;
+}
+
+/* "vr 21", or "A[3] (vr 4)" for an array element (0-based flat index) */
+static int describe_ref(const Master *m, char *buf, size_t len, int type, fmi2ValueReference vr)
+{
+    if (type == TYPE_REAL_ELEMENT && vr < m->n_elements) {
+        const ArrayVar *a = &m->arrays[m->element_array[vr]];
+        return snprintf(buf, len, "element %zu (counted from 0) of the array vr %u",
+                        (size_t)vr - a->first, a->vr);
+    }
+    return snprintf(buf, len, "vr %u", vr);
+}
+
 /* "vr 21 = 0.5, vr 22 = 1" for an error message */
-static void describe_refs(char *buf, size_t len, const fmi2ValueReference *vr, const double *v,
-                          size_t n)
+static void describe_refs(const Master *m, char *buf, size_t len, int type,
+                          const fmi2ValueReference *vr, const double *v, size_t n)
 {
     size_t k, used = 0;
     buf[0] = '\0';
     for (k = 0; k < n && used + 1 < len; ++k) {
-        const int w = v ? snprintf(buf + used, len - used, "%svr %u = %.9g", k ? ", " : "",
-                                   vr[k], v[k])
-                        : snprintf(buf + used, len - used, "%svr %u", k ? ", " : "", vr[k]);
+        int w = k ? snprintf(buf + used, len - used, ", ") : 0;
         if (w < 0) break;
         used += (size_t)w;
+        if (used + 1 >= len) break;
+        w = describe_ref(m, buf + used, len - used, type, vr[k]);
+        if (w < 0) break;
+        used += (size_t)w;
+        if (v && used + 1 < len) {
+            w = snprintf(buf + used, len - used, " = %.9g", v[k]);
+            if (w < 0) break;
+            used += (size_t)w;
+        }
     }
 }
 
-/* One fmi2Get* call for n (<= BATCH_MAX) variables of one FMU and type, as doubles. */
+/* The message of a failed get or set: "FMU 'NAME': setting vr 5 = 2 with fmi2SetReal
+   failed at t = ... with fmi2Error (...)". */
+static void value_error(Master *m, Fmu *f, fmi2Status st, int reading, int type,
+                        const fmi2ValueReference *vr, const double *v, size_t n, double t)
+{
+    char refs[512], what[160];
+    note_status(f, st);
+    describe_refs(m, refs, sizeof refs, type, vr, v, n);
+    status_text(f, st, what, sizeof what);
+    set_error_fmu(m, (int)(f - m->fmus), "FMU '%s': %s %s with %s failed at t = %.9g with %s",
+                  f->name, reading ? "reading" : "setting", refs,
+                  call_name(f, reading ? get_call(type) : set_call(type)), t, what);
+    m->error_time = t;
+}
+
+/* One fmi2Get* call for n (<= BATCH_MAX) variables of one FMU and type, as doubles (array
+   elements: one call per array). */
 static int get_many(Master *m, int fmu, int type, const fmi2ValueReference *vr, size_t n,
                     double t, double *out)
 {
     Fmu *f = &m->fmus[fmu];
     fmi2Status st;
-    size_t k;
+    size_t k, bad = 0;
     if (type == TYPE_REAL) {
         st = f->api.get_real(f->c, vr, n, out);
+    } else if (type == TYPE_REAL_ELEMENT) {
+        st = get_elements(m, f, vr, n, out, &bad);
+        if (st > fmi2Warning) {
+            value_error(m, f, st, 1, type, vr + bad, NULL, 1, t);
+            return -1;
+        }
     } else if (type == TYPE_INTEGER) {
         fmi2Integer iv[BATCH_MAX];
         st = f->api.get_integer(f->c, vr, n, iv);
@@ -600,25 +862,28 @@ static int get_many(Master *m, int fmu, int type, const fmi2ValueReference *vr, 
         for (k = 0; k < n; ++k) out[k] = bv[k] ? 1.0 : 0.0;
     }
     if (st > fmi2Warning) {
-        char refs[256];
-        describe_refs(refs, sizeof refs, vr, NULL, n);
-        set_error(m, "FMU '%s': reading %s returned status %d at t = %.9g", f->name, refs,
-                  (int)st, t);
+        value_error(m, f, st, 1, type, vr, NULL, n, t);
         return -1;
     }
     return 0;
 }
 
 /* One fmi2Set* call for n (<= BATCH_MAX) variables of one FMU and type (Integer values are
-   rounded, Boolean ones are true above 0.5). */
+   rounded, Boolean ones are true above 0.5; array elements: one call per array). */
 static int set_many(Master *m, int fmu, int type, const fmi2ValueReference *vr,
                     const double *v, size_t n, double t)
 {
     Fmu *f = &m->fmus[fmu];
     fmi2Status st;
-    size_t k;
+    size_t k, bad = 0;
     if (type == TYPE_REAL) {
         st = f->api.set_real(f->c, vr, n, v);
+    } else if (type == TYPE_REAL_ELEMENT) {
+        st = set_elements(m, f, vr, v, n, &bad);
+        if (st > fmi2Warning) {
+            value_error(m, f, st, 0, type, vr + bad, v + bad, n - bad, t);
+            return -1;
+        }
     } else if (type == TYPE_INTEGER) {
         fmi2Integer iv[BATCH_MAX];
         for (k = 0; k < n; ++k) iv[k] = (fmi2Integer)lround(v[k]);
@@ -629,10 +894,7 @@ static int set_many(Master *m, int fmu, int type, const fmi2ValueReference *vr,
         st = f->api.set_boolean(f->c, vr, n, bv);
     }
     if (st > fmi2Warning) {
-        char refs[512];
-        describe_refs(refs, sizeof refs, vr, v, n);
-        set_error(m, "FMU '%s': setting %s returned status %d at t = %.9g", f->name, refs,
-                  (int)st, t);
+        value_error(m, f, st, 0, type, vr, v, n, t);
         return -1;
     }
     return 0;
@@ -799,8 +1061,8 @@ static int set_continuous(Master *m, double t, const double *x)
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME) continue;
-        CHECK(f, f->api.set_time(f->c, t), t);
-        if (f->nx) CHECK(f, f->api.set_states(f->c, x + f->x_off, f->nx), t);
+        CHECK(f, EXO_CALL_SET_TIME, f->api.set_time(f->c, t), t);
+        if (f->nx) CHECK(f, EXO_CALL_SET_STATES, f->api.set_states(f->c, x + f->x_off, f->nx), t);
     }
     m->cur_x = x;
     if (run_schedule(m, t)) return -1;
@@ -822,7 +1084,7 @@ static int eval_rhs(Master *m, double t, const double *x, double *dx)
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME || !f->nx) continue;
-        CHECK(f, f->api.get_derivatives(f->c, dx + f->x_off, f->nx), t);
+        CHECK(f, EXO_CALL_GET_DERIVATIVES, f->api.get_derivatives(f->c, dx + f->x_off, f->nx), t);
     }
     return 0;
 }
@@ -835,7 +1097,8 @@ static int eval_roots(Master *m, double t, const double *x, double *g)
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME || !f->nz) continue;
-        CHECK(f, f->api.get_event_indicators(f->c, g + f->z_off, f->nz), t);
+        CHECK(f, EXO_CALL_GET_EVENT_INDICATORS,
+              f->api.get_event_indicators(f->c, g + f->z_off, f->nz), t);
     }
     return 0;
 }
@@ -953,8 +1216,8 @@ static int load_fmu(Master *m, Fmu *f)
         f->c = fmi3_adapter_instantiate(f->fns3, f->name, f->kind == KIND_ME, f->guid,
                                         f->resource_uri, fmu_logger, f);
         if (!f->c) {
-            set_error(m, "FMU '%s': fmi3Instantiate%s failed", f->name,
-                      f->kind == KIND_ME ? "ModelExchange" : "CoSimulation");
+            set_error_fmu(m, (int)(f - m->fmus), "FMU '%s': %s failed (it returned no "
+                          "instance)", f->name, call_name(f, EXO_CALL_INSTANTIATE));
             return -1;
         }
         return 0;
@@ -985,6 +1248,8 @@ static int load_fmu(Master *m, Fmu *f)
         LOAD(completed_integrator_step, "fmi2CompletedIntegratorStep");
     } else {
         LOAD(do_step, "fmi2DoStep");
+        *(void **)(&a->get_boolean_status) = sym(m, f, "fmi2GetBooleanStatus", 0);
+        *(void **)(&a->get_real_status) = sym(m, f, "fmi2GetRealStatus", 0);
     }
 #undef LOAD
     if (m->error[0]) return -1;
@@ -996,7 +1261,8 @@ static int load_fmu(Master *m, Fmu *f)
     f->c = a->instantiate(f->name, f->kind == KIND_ME ? fmi2ModelExchange : fmi2CoSimulation,
                           f->guid, f->resource_uri, &f->cb, fmi2False, fmi2False);
     if (!f->c) {
-        set_error(m, "FMU '%s': fmi2Instantiate failed", f->name);
+        set_error_fmu(m, (int)(f - m->fmus), "FMU '%s': fmi2Instantiate failed (it returned "
+                      "no instance)", f->name);
         return -1;
     }
     return 0;
@@ -1011,8 +1277,10 @@ static int apply_starts(Master *m, Fmu *f, double t0)
         r.type = f->starts[k].type;
         r.vr = f->starts[k].vr;
         if (write_value(m, &r, f->starts[k].value, t0)) {
-            set_error(m, "FMU '%s': cannot set start value %.9g of value reference %u "
-                      "(parameter, input or start value)", f->name, f->starts[k].value, r.vr);
+            char buf[ERR_LEN];
+            snprintf(buf, sizeof buf, "%s", m->error);
+            snprintf(m->error, sizeof m->error, "setting the start values (parameters, "
+                     "inputs, start values) after instantiation: %.1900s", buf);
             return -1;
         }
     }
@@ -1056,7 +1324,8 @@ static int write_cs_ports(Master *m, double t, int only_fmu)
     b.n = 0;
     for (p = 0; p < m->n_ports; ++p) {
         const Port *port = &m->ports[p];
-        if (m->fmus[port->ref.fmu].kind != KIND_CS) continue;
+        if (m->fmus[port->ref.fmu].kind != KIND_CS || m->fmus[port->ref.fmu].terminated)
+            continue;
         if (only_fmu >= 0 && port->ref.fmu != only_fmu) continue;
         if (batch_port(m, &b, (int)p, t)) return -1;
     }
@@ -1100,6 +1369,15 @@ static double next_param_event(const Master *m, double t, double eps)
     return INFINITY;
 }
 
+/* An FMU asked to end the simulation at t through `how`: the run's stop reason (the first
+   one). */
+static void note_terminate(Master *m, const Fmu *f, double t, const char *how)
+{
+    if (m->stop_reason[0]) return;
+    snprintf(m->stop_reason, sizeof m->stop_reason, "FMU '%s' asked to terminate the "
+             "simulation at t = %.9g (%s)", f->name, t, how);
+}
+
 static int me_event_iteration(Master *m, double t, double *x, int enter, int *terminate)
 {
     size_t i;
@@ -1112,8 +1390,8 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME) continue;
-        CHECK(f, f->api.set_time(f->c, t), t);
-        if (enter) CHECK(f, f->api.enter_event_mode(f->c), t);
+        CHECK(f, EXO_CALL_SET_TIME, f->api.set_time(f->c, t), t);
+        if (enter) CHECK(f, EXO_CALL_ENTER_EVENT_MODE, f->api.enter_event_mode(f->c), t);
     }
     m->me_continuous = 0;
     if (enter && apply_param_events(m, t, eps, KIND_ME)) return -1;
@@ -1125,24 +1403,37 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
             fmi2EventInfo ev;
             if (f->kind != KIND_ME) continue;
             memset(&ev, 0, sizeof ev);
-            CHECK(f, f->api.new_discrete_states(f->c, &ev), t);
-            if (ev.terminateSimulation) *terminate = 1;
+            CHECK(f, EXO_CALL_NEW_DISCRETE_STATES, f->api.new_discrete_states(f->c, &ev), t);
+            if (ev.terminateSimulation) {
+                char how[128];
+                snprintf(how, sizeof how, "%s: terminateSimulation = true",
+                         call_name(f, EXO_CALL_NEW_DISCRETE_STATES));
+                note_terminate(m, f, t, how);
+                *terminate = 1;
+            }
             if (ev.newDiscreteStatesNeeded) again = 1;
             f->next_event_time = ev.nextEventTimeDefined ? ev.nextEventTime : INFINITY;
         }
         if (!again) break;
     }
     if (iter == 100) {
-        set_error(m, "event iteration did not converge at t = %.9g (100 iterations)", t);
+        set_error(m, "the event iteration of the Model Exchange FMUs did not converge at t = "
+                  "%.9g (100 rounds of %s asking for new discrete states)", t,
+                  m->n_fmus && m->fmus[0].fmi3 ? "fmi3UpdateDiscreteStates"
+                                               : "fmi2NewDiscreteStates");
+        m->error_time = t;
         return -1;
     }
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME) continue;
-        CHECK(f, f->api.enter_continuous_time_mode(f->c), t);
-        if (f->nx) CHECK(f, f->api.get_states(f->c, x + f->x_off, f->nx), t);
+        /* an FMU that asked to terminate stays in event mode: the run ends here */
+        if (!*terminate)
+            CHECK(f, EXO_CALL_ENTER_CONTINUOUS_TIME_MODE,
+                  f->api.enter_continuous_time_mode(f->c), t);
+        if (f->nx) CHECK(f, EXO_CALL_GET_STATES, f->api.get_states(f->c, x + f->x_off, f->nx), t);
     }
-    m->me_continuous = 1;
+    m->me_continuous = !*terminate;
     m->cur_x = x;
     if (run_schedule(m, t)) return -1;
     m->cur_x = NULL;
@@ -1152,12 +1443,37 @@ static int me_event_iteration(Master *m, double t, double *x, int enter, int *te
     return 0;
 }
 
+/* A CS FMU whose outputs after DoStep(t, h) are its values at t + h: its recorded values
+   come from rec_cache, filled at its communication points. */
+static int from_rec_cache(const Master *m, int fmu)
+{
+    return m->fmus[fmu].kind == KIND_CS && m->fmus[fmu].cs_step_end;
+}
+
 static int record_row(Master *m, double t, double *row)
 {
-    size_t k;
-    if (read_plan(m, &m->rec_plan, -1, t, m->plan_buf)) return -1;
-    for (k = 0; k < m->rec_plan.n; ++k) row[m->rec_plan.order[k]] = m->plan_buf[k];
+    const ReadPlan *p = &m->rec_plan;
+    size_t g, k;
+    for (g = 0; g < p->n_groups; ++g) {
+        const size_t a = p->start[g];
+        if (from_rec_cache(m, p->fmu[g])) {
+            memcpy(m->plan_buf + a, m->rec_cache + a, (p->start[g + 1] - a) * sizeof(double));
+        } else if (get_many(m, p->fmu[g], p->type[g], p->vr + a, p->start[g + 1] - a, t,
+                            m->plan_buf + a)) {
+            return -1;
+        }
+    }
+    for (k = 0; k < p->n; ++k) row[p->order[k]] = m->plan_buf[k];
     return 0;
+}
+
+/* A communication point t of the CS FMU fmu with cs_step_end (its inputs at t set): its
+   outputs into their slots (*changed as read_cs_slots) and its recorded values into
+   rec_cache. */
+static int read_step_end_outputs(Master *m, double t, int fmu, int *changed)
+{
+    if (read_cs_slots(m, t, fmu, changed)) return -1;
+    return read_plan(m, &m->rec_plan, fmu, t, m->rec_cache);
 }
 
 static double cs_next_sample(const Fmu *f, double t0)
@@ -1436,7 +1752,11 @@ static void run_reset(Master *m, double t0)
 {
     size_t i;
     m->error[0] = '\0';
+    m->error_time = NAN;
+    m->stop_reason[0] = '\0';
     m->last_log[0] = '\0';
+    m->last_log_fmu = -1;
+    for (i = 0; i < m->n_fmus; ++i) m->fmus[i].failed = m->fmus[i].terminated = 0;
     m->n_rhs = m->n_roots_calls = m->n_steps = m->n_state_events = m->n_step_events = 0;
     m->n_time_events = m->n_cs_steps = m->n_reinit = 0;
     m->n_jac = m->n_jac_reused = m->n_event_iterations = m->n_param_events_done = 0;
@@ -1504,7 +1824,9 @@ static int plan_run_reads(Master *m)
     free(to_me);
     free(m->plan_buf);
     m->plan_buf = (double *)calloc(nbuf ? nbuf : 1, sizeof(double));
-    if (bad || !m->plan_buf) {
+    free(m->rec_cache);
+    m->rec_cache = (double *)calloc(m->n_records ? m->n_records : 1, sizeof(double));
+    if (bad || !m->plan_buf || !m->rec_cache) {
         set_error(m, "out of memory");
         return -1;
     }
@@ -1568,8 +1890,8 @@ static int instantiate_fmus(Master *m, const Run *r, double rtol)
         if (apply_starts(m, f, r->t0)) return -1;
         if (check(m, f, f->api.setup_experiment(f->c, fmi2True, rtol, r->t0, fmi2True,
                                                 r->t_stop),
-                  "fmi2SetupExperiment", r->t0)) return -1;
-        if (check(m, f, f->api.enter_init(f->c), "fmi2EnterInitializationMode", r->t0))
+                  EXO_CALL_SETUP_EXPERIMENT, r->t0)) return -1;
+        if (check(m, f, f->api.enter_init(f->c), EXO_CALL_ENTER_INIT, r->t0))
             return -1;
         f->initialized = 1;
     }
@@ -1589,7 +1911,7 @@ static int initialise_fmus(Master *m, Run *r)
     }
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
-        if (check(m, f, f->api.exit_init(f->c), "fmi2ExitInitializationMode", t0)) return -1;
+        if (check(m, f, f->api.exit_init(f->c), EXO_CALL_EXIT_INIT, t0)) return -1;
     }
     if (read_cs_slots(m, t0, -1, NULL)) return -1;
     if (r->any_me && me_event_iteration(m, t0, r->x, 0, &r->terminate)) return -1;
@@ -1613,7 +1935,7 @@ static int state_tolerances(Master *m, Run *r, double atol)
         Fmu *f = &m->fmus[i];
         if (f->kind != KIND_ME || !f->nx) continue;
         if (check(m, f, f->api.get_nominals(f->c, r->atol_v + f->x_off, f->nx),
-                  "fmi2GetNominalsOfContinuousStates", r->t0)) return -1;
+                  EXO_CALL_GET_NOMINALS, r->t0)) return -1;
         for (j = 0; j < f->nx; ++j) {
             const double nom = fabs(r->atol_v[f->x_off + j]);
             r->atol_v[f->x_off + j] = atol * (nom > 0.0 && isfinite(nom) ? nom : 1.0);
@@ -1643,8 +1965,48 @@ static int setup_solver(Master *m, Run *r, double rtol, double atol, double max_
     return r->s_ytmp ? 0 : -1;
 }
 
-/* Stage 1a: the CS FMUs due at t step (inputs at t), their outputs held from t on;
-   *changed is set when a held output changed. */
+/* DoStep(t, h) of the CS FMU f.  0: done; 1: the FMU asked to terminate (fmi2Discard and
+   fmi2Terminated, or fmi3DoStep's terminateSimulation) and got to *t_end; -1: an error. */
+static int cs_do_step(Master *m, Fmu *f, double t, double h, double *t_end)
+{
+    const fmi2Status st = f->api.do_step(f->c, t, h, fmi2True);
+    fmi2Boolean terminated = fmi2False;
+    fmi2Real last = t + h;
+    *t_end = t + h;
+    if (st != fmi2Discard) return check(m, f, st, EXO_CALL_DO_STEP, t);
+    if (f->api.get_boolean_status &&
+        f->api.get_boolean_status(f->c, fmi2Terminated, &terminated) > fmi2Warning)
+        terminated = fmi2False;
+    if (f->api.get_real_status &&
+        f->api.get_real_status(f->c, fmi2LastSuccessfulTime, &last) <= fmi2Warning &&
+        isfinite(last) && last >= t && last <= t + h)
+        *t_end = last;
+    if (!terminated) {
+        char what[160];
+        status_text(f, st, what, sizeof what);
+        set_error_fmu(m, (int)(f - m->fmus), "FMU '%s': %s(t = %.9g, h = %.9g) failed at t = "
+                      "%.9g with %s%s, and it did not ask to terminate; it got to t = %.9g",
+                      f->name, call_name(f, EXO_CALL_DO_STEP), t, h, t, what,
+                      f->fmi3 ? "" : " (fmi2GetBooleanStatus(fmi2Terminated) = false)",
+                      *t_end);
+        m->error_time = t;
+        return -1;
+    }
+    {
+        char how[160];
+        snprintf(how, sizeof how, f->fmi3 ? "%s(t = %.9g, h = %.9g): terminateSimulation = "
+                 "true" : "%s(t = %.9g, h = %.9g) returned fmi2Discard, "
+                 "fmi2GetBooleanStatus(fmi2Terminated) = true", call_name(f, EXO_CALL_DO_STEP),
+                 t, h);
+        note_terminate(m, f, *t_end, how);
+    }
+    return 1;
+}
+
+/* Stage 1a: the CS FMUs due at t step (inputs at t), their outputs held from t on (with
+   cs_step_end: read before the step, the values at t); *changed is set when a held output
+   changed.  The last step ends at the stop time (shorter when the stop time is not on the
+   FMU's sample grid); an FMU that asks to terminate moves the stop time to where it got. */
 static int step_due_cs_fmus(Master *m, Run *r, int *changed)
 {
     size_t i;
@@ -1656,15 +2018,42 @@ static int step_due_cs_fmus(Master *m, Run *r, int *changed)
         if (cs_due(&m->fmus[i], r) && write_cs_ports(m, r->t, (int)i)) return -1;
     }
     for (i = 0; i < m->n_fmus; ++i) {
-        Fmu *f = &m->fmus[i];
-        double h;
-        if (!cs_due(f, r)) continue;
-        h = cs_next_sample(f, r->t0) + f->period - r->t;
-        f->k_step++;
-        if (check(m, f, f->api.do_step(f->c, r->t, h, fmi2True), "fmi2DoStep", r->t))
+        if (cs_due(&m->fmus[i], r) && m->fmus[i].cs_step_end &&
+            read_step_end_outputs(m, r->t, (int)i, changed))
             return -1;
+    }
+    for (i = 0; i < m->n_fmus; ++i) {
+        Fmu *f = &m->fmus[i];
+        double t_end, t_got;
+        int rc;
+        if (!cs_due(f, r)) continue;
+        t_end = cs_next_sample(f, r->t0) + f->period;
+        f->k_step++;
+        if (t_end > r->t_stop + r->eps) t_end = r->t_stop;   /* never past the stop time */
+        rc = cs_do_step(m, f, r->t, t_end - r->t, &t_got);
+        if (rc < 0) return -1;
         m->n_cs_steps++;
-        if (read_cs_slots(m, r->t, (int)i, changed)) return -1;
+        if (rc == 1) {
+            f->terminated = 1;
+            if (t_got < r->t_stop) r->t_stop = t_got;
+        }
+        if (!f->cs_step_end && read_cs_slots(m, r->t, (int)i, changed)) return -1;
+    }
+    return 0;
+}
+
+/* The end of the run at t (the stop time, or where an FMU asked to terminate): no more CS
+   steps; the CS FMUs get their inputs at t, and those with cs_step_end are read once more
+   (their values at t). */
+static int cs_fmus_at_end(Master *m, Run *r)
+{
+    size_t i;
+    int changed = 0;
+    if (read_sampled_slots(m, r->t) || write_cs_ports(m, r->t, -1)) return -1;
+    for (i = 0; i < m->n_fmus; ++i) {
+        if (m->fmus[i].kind == KIND_CS && m->fmus[i].cs_step_end &&
+            read_step_end_outputs(m, r->t, (int)i, &changed))
+            return -1;
     }
     return 0;
 }
@@ -1693,11 +2082,13 @@ static int events_after_samples(Master *m, Run *r, int changed)
     return 0;
 }
 
-/* Stage 1: advance the CS FMUs due at t to their next communication point. */
+/* Stage 1: advance the CS FMUs due at t to their next communication point (none at the
+   end of the run). */
 static int advance_cs_fmus(Master *m, Run *r)
 {
     int changed = 0, any_due = 0;
     size_t i;
+    if (r->t >= r->t_stop - r->eps || r->terminate) return cs_fmus_at_end(m, r);
     for (i = 0; i < m->n_fmus; ++i) any_due |= cs_due(&m->fmus[i], r);
     if (!any_due) return 0;
     if (step_due_cs_fmus(m, r, &changed)) return -1;
@@ -1753,7 +2144,7 @@ static int advance_without_states(Master *m, Run *r)
         for (i = 0; i < m->n_fmus; ++i) {
             Fmu *f = &m->fmus[i];
             if (f->kind == KIND_ME &&
-                check(m, f, f->api.set_time(f->c, t_out), "fmi2SetTime", t_out))
+                check(m, f, f->api.set_time(f->c, t_out), EXO_CALL_SET_TIME, t_out))
                 return -1;
         }
         if (run_schedule(m, t_out)) return -1;
@@ -1777,9 +2168,15 @@ static int completed_integrator_step(Master *m, Run *r, double t, int *step_even
         fmi2Boolean enter = fmi2False, term = fmi2False;
         if (f->kind != KIND_ME) continue;
         if (check(m, f, f->api.completed_integrator_step(f->c, fmi2True, &enter, &term),
-                  "fmi2CompletedIntegratorStep", t)) return -1;
+                  EXO_CALL_COMPLETED_INTEGRATOR_STEP, t)) return -1;
         if (enter) *step_event = 1;
-        if (term) r->terminate = 1;
+        if (term) {
+            char how[128];
+            snprintf(how, sizeof how, "%s: terminateSimulation = true",
+                     call_name(f, EXO_CALL_COMPLETED_INTEGRATOR_STEP));
+            note_terminate(m, f, t, how);
+            r->terminate = 1;
+        }
     }
     return 0;
 }
@@ -1837,8 +2234,9 @@ static int integrate_rosw(Master *m, Run *r, SegmentEnd *end)
             char buf[ERR_LEN];
             if (m->error[0] == '\0') set_error(m, "%s", m->rosw->error);
             snprintf(buf, sizeof buf, "%s", m->error);
-            snprintf(m->error, sizeof m->error,
-                     "integration failed at t = %.9g (Rosenbrock-W): %.1900s", t, buf);
+            snprintf(m->error, sizeof m->error, "the integration (Rosenbrock-W) failed in the "
+                     "step from t = %.9g: %.1900s", t, buf);
+            if (isnan(m->error_time)) m->error_time = t;
             return -1;
         }
         t_new = (t_lim - (t + h_taken) <= eps) ? t_lim : t + h_taken;
@@ -1911,8 +2309,9 @@ static int integrate_cvode(Master *m, Run *r, SegmentEnd *end)
             char buf[ERR_LEN];
             if (m->error[0] == '\0') set_error(m, "CVODE failed (flag %d)", flag);
             snprintf(buf, sizeof buf, "%s", m->error);
-            snprintf(m->error, sizeof m->error, "integration failed at t = %.9g: %.1900s",
-                     (double)tret, buf);
+            snprintf(m->error, sizeof m->error, "the integration (CVODE) failed in the step "
+                     "from t = %.9g: %.1900s", (double)tret, buf);
+            if (isnan(m->error_time)) m->error_time = (double)tret;
             return -1;
         }
         m->n_steps++;
@@ -1950,6 +2349,7 @@ static int events_at_stop(Master *m, Run *r, const SegmentEnd *end)
     m->n_state_events += end->state_event;
     m->n_step_events += end->step_event;
     m->n_time_events += end->time_event;
+    if (r->terminate) return 0;   /* fmi2CompletedIntegratorStep asked to end the run here */
     if (stop_is_only_a_sample(m, r, end)) {
         /* the ME FMUs stay in continuous-time mode at (t, x); values at t are the left
            limits, equal to the right ones (no breakpoint, no event here) */
@@ -2026,11 +2426,12 @@ static void run_teardown(Master *m, Run *r)
     m->cvode = NULL;
     for (i = 0; i < m->n_fmus; ++i) {
         Fmu *f = &m->fmus[i];
-        if (f->c) {
-            if (f->initialized) f->api.terminate(f->c);
+        /* after fmi2Error only fmi2FreeInstance may be called, after fmi2Fatal nothing */
+        if (f->c && f->failed < fmi2Fatal) {
+            if (f->initialized && f->failed < fmi2Error) f->api.terminate(f->c);
             f->api.free_instance(f->c);
-            f->c = NULL;
         }
+        f->c = NULL;
         f->initialized = 0;
     }
     free(r->x);
@@ -2067,13 +2468,15 @@ EXO_API int exo_master_run(Master *m, double t0, double t_stop, double dt_out, d
         goto done;
 
     /* one pass per stop: the samples at t (1), the outputs at t (2), the next stop (3), the
-       segment to it (4) and the events that end it (5) */
-    while (!r.terminate) {
+       segment to it (4) and the events that end it (5); the run ends at the stop time
+       (r.t_stop: earlier when a CS FMU asked to terminate) or where an ME FMU asked to,
+       with the outputs at that time */
+    for (;;) {
         SegmentEnd end;
         r.eps = 1e-12 * (fabs(r.t) > 1.0 ? fabs(r.t) : 1.0);
         if (advance_cs_fmus(m, &r)) goto done;
         if (record_outputs_at_t(m, &r)) goto done;
-        if (r.t >= t_stop - r.eps || r.terminate) break;
+        if (r.t >= r.t_stop - r.eps || r.terminate) break;
         find_next_stop(m, &r);
         if (m->nx == 0) {
             if (advance_without_states(m, &r)) goto done;
@@ -2122,6 +2525,10 @@ EXO_API void exo_master_free(Master *m)
     free(m->g_old);
     free(m->g_new);
     free(m->x_save);
+    for (i = 0; i < m->n_arrays; ++i) free(m->arrays[i].value);
+    free(m->arrays);
+    free(m->element_array);
+    free(m->rec_cache);
     plan_free(&m->rec_plan);
     plan_free(&m->cs_plan);
     plan_free(&m->sampled_plan);
