@@ -114,12 +114,24 @@ def _build_native(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from orchestrator.cosim.master import run_system
+    from orchestrator.cosim.master import MasterError, run_system
 
     out = Path(args.out) if args.out else BUILD_DIR / "simulate" / Path(args.system).stem
-    result, metrics = run_system(args.system, out, args.set)
-    print(f"exo simulate: {Path(args.system).name}: {result.time[-1] - result.time[0]:g} s "
+    try:
+        result, metrics = run_system(args.system, out, args.set)
+    except MasterError as exc:
+        print(f"exo simulate: {Path(args.system).name}: the run failed: {exc}", file=sys.stderr)
+        if exc.written is not None:
+            rows = 0 if exc.result is None else len(exc.result.time)
+            print(f"exo simulate: the {rows} rows before the failure are in {out.resolve()} "
+                  f"(metrics: {exc.written.name}, status failed)", file=sys.stderr)
+        return 1
+    span = result.time[-1] - result.time[0] if len(result.time) else 0.0
+    print(f"exo simulate: {Path(args.system).name}: {span:g} s "
           f"simulated in {result.wall_time:.3g} s ({result.real_time_factor:.0f}x real time)")
+    if result.stop_reason:
+        print(f"exo simulate: the run ended at t = {result.end_time:.9g} ({result.status}): "
+              f"{result.stop_reason}")
     print(f"exo simulate: results in {out.resolve()} (metrics: {metrics.name})")
     return 0
 

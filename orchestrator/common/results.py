@@ -67,9 +67,14 @@ def table_from_result(result: np.ndarray) -> pa.Table:
 
 
 def write_timeseries(out_dir: Path, name: str, table: pa.Table,
-                     config: Mapping[str, Any]) -> tuple[Path, Path]:
-    """Write ``<name>.parquet`` (configuration in the schema metadata) and ``<name>.csv``."""
+                     config: Mapping[str, Any], run: Mapping[str, Any] | None = None
+                     ) -> tuple[Path, Path]:
+    """Write ``<name>.parquet`` (configuration in the schema metadata, and ``run``: how the
+    run ended, e.g. ``{"status": "failed", "error": ..., "failure_time": ...}``, when given)
+    and ``<name>.csv``."""
     meta = {b"exo.config": json.dumps(config, sort_keys=True, default=str).encode()}
+    if run is not None:
+        meta[b"exo.run"] = json.dumps(run, sort_keys=True, default=str).encode()
     table = table.replace_schema_metadata(meta)
     parquet = out_dir / f"{name}.parquet"
     csv = out_dir / f"{name}.csv"
@@ -84,14 +89,27 @@ def read_config(parquet: Path) -> dict[str, Any]:
     return json.loads(meta[b"exo.config"])
 
 
+def read_run(parquet: Path) -> dict[str, Any] | None:
+    """How the run of a time series ended (``write_timeseries``' ``run``), None if not
+    stored."""
+    meta = pq.read_schema(parquet).metadata or {}
+    return json.loads(meta[b"exo.run"]) if b"exo.run" in meta else None
+
+
 def write_metrics(out_dir: Path, metrics: Mapping[str, float],
-                  config: Mapping[str, Any]) -> Path:
-    """Write ``metrics.json``: ``{"metrics": {name: number}, "config": {...}}``."""
+                  config: Mapping[str, Any], status: Mapping[str, Any] | None = None) -> Path:
+    """Write ``metrics.json``: ``{"metrics": {name: number}, "config": {...}}``, and with
+    ``status`` its entries beside them (``"status": "completed" | "terminated" |
+    "stopped_early" | "failed"``, ``"error"``, ``"failure_time"``, ``"stop_reason"``,
+    ``"end_time"``)."""
     clean: dict[str, float | None] = {}
     for key, value in metrics.items():
         v = float(value)
         clean[key] = v if math.isfinite(v) else None
-    doc = {"metrics": clean, "config": dict(config)}
+    doc: dict[str, Any] = {"metrics": clean, "config": dict(config)}
+    for key, value in (status or {}).items():
+        if key not in doc:
+            doc[key] = None if isinstance(value, float) and not math.isfinite(value) else value
     path = out_dir / "metrics.json"
     text = json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n"
     _atomic_write(path, lambda p: p.write_text(text))

@@ -6,11 +6,17 @@ SUNDIALS CVODE linked statically from ``build/sundials``), hands it the FMU bina
 values, the value slots and input ports, the continuous schedule, the signal and noise tables
 and the time events, runs it and returns the recorded time series as a :class:`Result`.
 No Python runs inside the loop.
+
+A run that an FMU ends early (it asks to terminate) returns its results up to that time with
+``Result.status == "terminated"`` and the reason in ``Result.stop_reason``; a run that fails
+raises :class:`MasterError`, which carries the results computed before the failure
+(``MasterError.result``, status ``"failed"``) and the time of the failing FMI call.
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import shutil
 import subprocess
@@ -40,6 +46,8 @@ CFLAGS = cbuild.NATIVE.library_flags
 """The flags of the native master (codegen/cbuild.py, profile ``NATIVE``)."""
 
 _TYPE_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
+_ELEMENT_CODE = 3
+"""The type code of a Float64 array element (native/master.c, TYPE_REAL_ELEMENT)."""
 _MODE_CODE = {"zoh": 0, "linear": 1}
 STAT_NAMES = ("rows", "rhs_evaluations", "steps", "state_events", "step_events", "time_events",
               "cs_steps", "solver_restarts", "root_evaluations", "final_time",
@@ -53,7 +61,18 @@ ALL_OPTIONS = sum(OPTIONS.values())
 
 
 class MasterError(RuntimeError):
-    """The native loop stopped with an error (its message names the FMU and the time)."""
+    """The native loop stopped with an error (its message names the FMU, the FMI function and
+    the time). ``result``: what was computed before the failure (the rows up to it, status
+    "failed"; None when the run did not start); ``time``: the time of the failure (None when
+    it happened before the run); ``written``: the metrics.json of the failed run, once
+    :func:`run_system` wrote its results."""
+
+    def __init__(self, message: str, result: Result | None = None,
+                 time: float | None = None) -> None:
+        super().__init__(message)
+        self.result = result
+        self.time = time
+        self.written: Path | None = None
 
 
 def native_library() -> SharedLibrary:
@@ -97,6 +116,10 @@ def _lib() -> ctypes.CDLL:
         sig = {
             "exo_master_new": (P, []),
             "exo_master_error": (C, [P]),
+            "exo_master_error_time": (D, [P]),
+            "exo_master_stop_reason": (C, [P]),
+            "exo_master_set_cs_outputs": (I, [P, I, I]),
+            "exo_master_add_array": (I, [P, I, U, S, DP]),
             "exo_master_add_fmu": (I, [P, C, C, C, C, C, I, S, S, D]),
             "exo_master_set_fmi_version": (I, [P, I, I]),
             "exo_master_set_start": (I, [P, I, I, U, D]),
@@ -121,6 +144,12 @@ def _lib() -> ctypes.CDLL:
     return _LIB
 
 
+RUN_STATUSES = ("completed", "terminated", "stopped_early", "failed")
+"""How a run ended: at its stop time; where an FMU asked to terminate; at the last
+communication point before the stop time of an FMU that cannot shorten its step; with an
+error (:class:`MasterError`)."""
+
+
 @dataclass
 class Result:
     """Recorded time series (``time`` and one column per recorded variable) and run data."""
@@ -130,6 +159,12 @@ class Result:
     stats: dict[str, float]
     wall_time: float
     config: dict[str, Any] = field(default_factory=dict)
+    status: str = "completed"
+    """One of :data:`RUN_STATUSES`."""
+    stop_reason: str = ""
+    """Why the run ended before its stop time ("" when it did not), or the error."""
+    end_time: float = math.nan
+    """Where the run ended: the stop time, the time of the termination or failure."""
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.time if name == "time" else self.values[name]
@@ -225,6 +260,8 @@ class _NativeRun:
         lib.exo_master_set_options(self.m, int(options))
         lib.exo_master_set_solver(self.m, SOLVER_CODES[integrator])
         self.keep: list[Any] = []
+        self.first_element: dict[tuple[str, str], int] = {}
+        """(FMU, array) -> the loop's number of its first element (exo_master_add_array)."""
 
     def free(self) -> None:
         self.lib.exo_master_free(self.m)
@@ -240,9 +277,15 @@ class _NativeRun:
         return self.lib.exo_master_error(self.m).decode(errors="replace")
 
     def var(self, ref: Ref) -> tuple[int, int, int]:
-        """(FMU index, type code, value reference) of a variable."""
+        """(FMU index, type code, value reference) of a variable; an array element's "value
+        reference" is the loop's element number."""
         v = self.system.fmus[ref.fmu].variables[ref.var]
-        return self.index[ref.fmu], _TYPE_CODE[v.type], v.vr
+        return (self.index[ref.fmu], *self._code(ref.fmu, v))
+
+    def _code(self, fmu: str, v: Any) -> tuple[int, int]:
+        if v.array is not None:
+            return _ELEMENT_CODE, self.first_element[(fmu, v.array)] + v.index
+        return _TYPE_CODE[v.type], v.vr
 
     def add_fmus(self) -> None:
         """Unpack and load every FMU (binary, resources, kind, sizes, period) and set its
@@ -260,10 +303,17 @@ class _NativeRun:
                 uri.encode(), 0 if inst.kind == "ME" else 1, inst.n_states,
                 inst.n_event_indicators, float(inst.period or 0.0)), f"FMU {name}")
             self.check(lib.exo_master_set_fmi_version(m, k, int(inst.fmi_version)), f"FMU {name}")
-            for pname, value in inst.parameters.items():
-                v = inst.variables[pname]
-                self.check(lib.exo_master_set_start(m, self.index[name], _TYPE_CODE[v.type], v.vr,
-                                                    float(value)), f"start value {name}.{pname}")
+            if inst.kind == "CS":
+                self.check(lib.exo_master_set_cs_outputs(m, k, int(inst.cs_outputs == "step_end")),
+                           f"FMU {name}")
+            for array in inst.arrays.values():
+                start = np.ascontiguousarray(array.start if array.start is not None
+                                             else np.zeros(array.size), dtype=float)
+                self.first_element[(name, array.name)] = self.check(lib.exo_master_add_array(
+                    m, k, array.vr, array.size, _ptr(start)), f"array {name}.{array.name}")
+            for v, value in inst.start_values():
+                self.check(lib.exo_master_set_start(m, k, *self._code(name, v), float(value)),
+                           f"start value {name}.{v.name}")
 
     def add_slots(self) -> dict[Ref, int]:
         """A value slot for every connection source (an output that is a state, or an alias
@@ -280,6 +330,8 @@ class _NativeRun:
         reference), -1 when it is not a state."""
         inst = self.system.fmus[src.fmu]
         states = inst.states
+        if inst.variables[src.var].array is not None:
+            return -1                  # array elements are read with fmi3GetFloat64
         if src.var in states:
             return states.index(src.var)
         vrs = [inst.variables[n].vr for n in states]
@@ -344,23 +396,59 @@ class _NativeRun:
             self.check(self.lib.exo_master_add_record(self.m, *self.var(ref)), f"record {ref}")
 
     def run(self, refs: list[Ref]) -> Result:
-        """Run the loop from start to stop and return the recorded rows."""
+        """Run the loop from start to stop (earlier: :func:`reachable_stop`) and return the
+        recorded rows; MasterError with the rows before the failure when it fails."""
         system = self.system
-        span = system.stop - system.start
+        stop, early = reachable_stop(system)
+        span = stop - system.start
         rows = int(np.floor(span / system.output_interval + 1e-9)) + 1
         out = np.zeros((rows, max(1, len(refs))))
         stats = np.zeros(len(STAT_NAMES))
         t0 = time.perf_counter()
-        rc = self.lib.exo_master_run(self.m, system.start, system.stop, system.output_interval,
+        rc = self.lib.exo_master_run(self.m, system.start, stop, system.output_interval,
                                      system.rtol, system.atol, system.max_step, _ptr(out), rows,
                                      _ptr(stats))
         wall = time.perf_counter() - t0
-        if rc < 0:
-            raise MasterError(f"system {system.name!r}: {self._error()}")
         n = int(stats[0])
         tgrid = system.start + np.arange(n) * system.output_interval
         values = {str(r): out[:n, k].copy() for k, r in enumerate(refs)}
-        return Result(tgrid, values, dict(zip(STAT_NAMES, stats.tolist())), wall)
+        result = Result(tgrid, values, dict(zip(STAT_NAMES, stats.tolist())), wall,
+                        end_time=float(stats[9]))
+        if rc < 0:
+            message = f"system {system.name!r}: {self._error()}"
+            when = float(self.lib.exo_master_error_time(self.m))
+            when = float(stats[9]) if math.isnan(when) else when
+            result.status, result.stop_reason, result.end_time = "failed", message, when
+            raise MasterError(message, result=result, time=when)
+        reason = self.lib.exo_master_stop_reason(self.m).decode(errors="replace")
+        if reason:
+            result.status, result.stop_reason = "terminated", reason
+        elif early:
+            result.status, result.stop_reason = "stopped_early", early
+        return result
+
+
+def reachable_stop(system: System) -> tuple[float, str]:
+    """The time the run can end at, and why it is before the stop time ("" if it is not):
+    a Co-Simulation FMU that cannot change its communication step size
+    (canHandleVariableCommunicationStepSize = false) cannot take a shorter last step to a
+    stop time off its grid, so the run ends at its last communication point before it."""
+    stop, why = system.stop, ""
+    for inst in system.fmus.values():
+        if inst.kind != "CS" or inst.variable_step or not inst.period:
+            continue
+        steps = math.floor((system.stop - system.start) / inst.period + 1e-9)
+        last = system.start + steps * inst.period
+        if system.stop - last > 1e-9 * inst.period and last < stop:
+            stop = last
+            why = (f"FMU '{inst.name}' steps only by its fixed communication step of "
+                   f"{inst.period:g} s (canHandleVariableCommunicationStepSize = false) and "
+                   f"cannot take a shorter last step to the stop time {system.stop:g} s: the "
+                   f"run ends at t = {last:.9g}, its last communication point before it")
+    if not stop > system.start:
+        raise MasterError(why.replace("the run ends at", "the run would end at")
+                          + ", which is not after the start time")
+    return stop, why
 
 
 def run_config(system: System, result: Result | None = None) -> dict[str, Any]:
@@ -379,7 +467,9 @@ def run_config(system: System, result: Result | None = None) -> dict[str, Any]:
         "seed": system.seed,
         "fmus": {n: {"path": str(f.path), "sha256": sha256_file(f.path), "kind": f.kind,
                      "fmi_version": f.fmi_version, "period": f.period,
-                     "parameters": f.parameters} for n, f in system.fmus.items()},
+                     "parameters": f.parameters,
+                     **({"cs_outputs": f.cs_outputs} if f.kind == "CS" else {})}
+                 for n, f in system.fmus.items()},
         "connections": [[str(a), str(b)] for a, b in system.connections],
         "signals": [{"to": str(r), **{k: v for k, v in s.items() if k != "to"}}
                     for r, _, s in system.signals],
@@ -391,7 +481,21 @@ def run_config(system: System, result: Result | None = None) -> dict[str, Any]:
     if result is not None:
         cfg["native_stats"] = result.stats
         cfg["wall_time_s"] = result.wall_time
+        cfg["run"] = run_status(result)
     return cfg
+
+
+def run_status(result: Result) -> dict[str, Any]:
+    """How the run ended, for the result files: status (:data:`RUN_STATUSES`), the end time,
+    and the reason (``stop_reason``) or, for a failed run, ``error`` and ``failure_time``."""
+    end = None if math.isnan(result.end_time) else result.end_time
+    doc: dict[str, Any] = {"status": result.status, "end_time": end}
+    if result.status == "failed":
+        doc["error"] = result.stop_reason
+        doc["failure_time"] = end
+    elif result.stop_reason:
+        doc["stop_reason"] = result.stop_reason
+    return doc
 
 
 def _sundials_version() -> str:
@@ -408,21 +512,38 @@ def _sundials_version() -> str:
 def run_system(path: str | Path, out: Path, overrides: list[str] | None = None
                ) -> tuple[Result, Path]:
     """``exo simulate``: load and check a system file, run it, write the time series
-    (Parquet and CSV, configuration in the Parquet metadata) and ``metrics.json``."""
-    import pyarrow as pa
-
-    from orchestrator.common.results import write_metrics, write_timeseries
+    (Parquet and CSV, configuration in the Parquet metadata) and ``metrics.json``. A run
+    that fails writes what it computed before the failure the same way (status "failed",
+    the error and the failure time under ``run`` in the configuration and in
+    ``metrics.json``) and raises the MasterError again."""
     from orchestrator.cosim.system import load_system
 
     system = load_system(path, overrides or [])
-    result = simulate(system)
+    try:
+        result = simulate(system)
+    except MasterError as exc:
+        failed = exc.result if exc.result is not None else Result(
+            np.zeros(0), {str(r): np.zeros(0) for r in system.record}, {}, 0.0,
+            status="failed", stop_reason=str(exc),
+            end_time=math.nan if exc.time is None else exc.time)
+        exc.written = _write_run(system, failed, out)
+        raise
+    return result, _write_run(system, result, out)
+
+
+def _write_run(system: System, result: Result, out: Path) -> Path:
+    """The time series, the configuration and metrics.json of a run (completed or not)."""
+    import pyarrow as pa
+
+    from orchestrator.common.results import write_metrics, write_timeseries
+
     cfg = run_config(system, result)
     columns = {"time": result.time, **result.values}
-    write_timeseries(out, system.name, pa.table(columns), cfg)
+    write_timeseries(out, system.name, pa.table(columns), cfg, run=cfg["run"])
     metrics: dict[str, float] = {
         "wall_time_s": result.wall_time,
         "real_time_factor": result.real_time_factor,
         **{f"native_{k}": float(v) for k, v in result.stats.items()},
         **{f"final.{k}": float(v[-1]) for k, v in result.values.items() if len(v)},
     }
-    return result, write_metrics(out, metrics, cfg)
+    return write_metrics(out, metrics, cfg, status=cfg["run"])

@@ -23,6 +23,7 @@ A system file::
                                   # version is read from the file (both run natively)
     kind = "ME"                   # "ME" (integrated by the master) or "CS" (stepped)
     # period = 1e-3               # CS: sample period (s)
+    # cs_outputs = "step_end"     # CS: how the outputs after DoStep(t, h) are read (below)
     parameters = { M_payload = 1.1 }
 
     [[connections]]
@@ -54,6 +55,31 @@ set (fmi2SetReal/Integer/Boolean) and the event iteration runs before the solver
 for a Co-Simulation FMU it is set before the FMU's first step at or after ``time``. Only
 parameters with ``variability = "tunable"`` can change after initialisation (FMI 2.0).
 
+Co-Simulation FMUs step from ``start`` by ``period``; the last step is shortened to end at
+``stop`` when ``stop - start`` is not a multiple of the period (no step ever goes past the
+stop time), except for an FMU that declares ``canHandleVariableCommunicationStepSize =
+false``: then the run ends at its last communication point before ``stop`` and says so
+(``Result.stop_reason``). ``cs_outputs`` says what the outputs after ``DoStep(t, h)`` are:
+``"sample"`` (the default) the FMU's answer to the sample at ``t``, held and recorded from
+``t`` on (a sampled controller: computed at the sample instant, output from it);
+``"step_end"`` the FMU's values at ``t + h``, which is how FMI defines them and what a model
+run as Co-Simulation gives: the master reads the outputs at every communication point
+(after setting the inputs there, before the step) and at the end of the run.
+
+An FMU that asks to terminate (FMI 2.0: ``fmi2NewDiscreteStates`` or
+``fmi2CompletedIntegratorStep`` with ``terminateSimulation``, ``fmi2DoStep`` returning
+``fmi2Discard`` with ``fmi2GetBooleanStatus(fmi2Terminated)``; FMI 3.0:
+``terminateSimulation`` of ``fmi3UpdateDiscreteStates``, ``fmi3CompletedIntegratorStep`` or
+``fmi3DoStep``) ends the run at that time, with the results up to it and the reason.
+
+FMI 3.0 variables: Float64, Int32 and Boolean scalars are exchanged; a Float64 array whose
+sizes are known (fixed, or from the start values of structural parameters) is exchanged by
+element, named ``A[2,3]`` (1-based, row-major; ``x0[2]`` for one dimension), and may be set
+whole (``parameters = { A = [[-1.0, 0.0], [0.0, -2.0]] }``, nested or flat). Structural
+parameters keep their start values. Other types (Float32, the 8-, 16- and 64-bit integers,
+Enumeration, String, Binary), whole arrays and clocks are refused by name where a system
+connects, records or sets them; an FMU with clocks is refused when it is loaded.
+
 :func:`load_system` reports every problem it finds at once (:class:`SystemDescriptionError`): unknown
 FMU or variable (with the closest names), causality, type and variability mismatches,
 inputs driven twice, unconnected inputs without a start value, algebraic loops (the
@@ -66,6 +92,7 @@ from __future__ import annotations
 import copy
 import difflib
 import graphlib
+import itertools
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -98,7 +125,9 @@ _SYSTEM_KEYS = {"name", "description", "start", "stop", "output_interval", "sign
 AUTO_SAMPLED = "ros23"
 """The integrator "auto" picks for ME states next to sampled CS FMUs (bench/bench_master.py)."""
 SOLVERS = ("auto", "cvode", "ros34pw2", "ros23")
-_FMU_KEYS = {"model", "path", "fmi_version", "kind", "period", "parameters"}
+_FMU_KEYS = {"model", "path", "fmi_version", "kind", "period", "parameters", "cs_outputs"}
+CS_OUTPUTS = ("sample", "step_end")
+"""How a Co-Simulation FMU's outputs after DoStep(t, h) are read (module docstring)."""
 _TOP_KEYS = {"system", "fmus", "connections", "signals", "noise", "record", "events"}
 _EVENT_KEYS = {"time", "set", "value"}
 _TYPE_NAMES = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer",
@@ -110,10 +139,31 @@ _EXCHANGED = frozenset(_TYPE_NAMES.values())
 class Var:
     name: str
     vr: int
-    type: str             # Real | Integer | Boolean
+    type: str             # Real | Integer | Boolean (else not exchanged: its FMI type)
     causality: str
     variability: str
     start: Any
+    array: str | None = None
+    """An element of this Float64 array variable (FMI 3.0), at ``index`` (row-major)."""
+    index: int = -1
+
+
+@dataclass(frozen=True)
+class ArrayVar:
+    """An FMI 3.0 Float64 array variable of known shape (its elements: ``Var.array``)."""
+
+    name: str
+    vr: int
+    shape: tuple[int, ...]
+    start: tuple[float, ...] | None
+    """The start values, row-major (None when the file gives none)."""
+    elements: tuple[str, ...]
+    sized_by: tuple[str, ...] = ()
+    """The structural parameters its dimensions refer to."""
+
+    @property
+    def size(self) -> int:
+        return len(self.elements)
 
 
 @dataclass
@@ -135,9 +185,34 @@ class FmuInstance:
     variable_step: bool = True
     states: list[str] = field(default_factory=list)
     """ME: the continuous states in the order of fmi2GetContinuousStates."""
+    cs_outputs: str = "sample"
+    """CS: how the outputs after DoStep(t, h) are read: "sample" or "step_end"."""
+    arrays: dict[str, ArrayVar] = field(default_factory=dict)
+    """FMI 3.0 Float64 arrays of known shape, by name."""
 
     def inputs(self) -> list[str]:
-        return [n for n, v in self.variables.items() if v.causality == "input"]
+        """The scalar inputs (array inputs: their elements)."""
+        return [n for n, v in self.variables.items()
+                if v.causality == "input" and n not in self.arrays]
+
+    def start_values(self) -> list[tuple[Var, Any]]:
+        """The ``parameters`` table as (variable, value), whole arrays as their elements."""
+        out: list[tuple[Var, Any]] = []
+        for name, value in self.parameters.items():
+            if name in self.arrays:
+                flat = _flatten(value)
+                out.extend((self.variables[e], x)
+                           for e, x in zip(self.arrays[name].elements, flat, strict=True))
+            else:
+                out.append((self.variables[name], value))
+        return out
+
+
+def _flatten(value: Any) -> list[Any]:
+    """A nested list of values, row-major."""
+    if isinstance(value, list):
+        return [x for item in value for x in _flatten(item)]
+    return [value]
 
 
 @dataclass(frozen=True)
@@ -270,18 +345,46 @@ def _read_fmu(name: str, spec: Mapping[str, Any], base: Path, problems: list[str
         problems.append(f"{where}: cannot read {path}: {exc}")
         return None
     version = "3" if md.fmiVersion.startswith("3") else "2"
+    clocks = [v.name for v in md.modelVariables if v.type == "Clock"]
+    if clocks:
+        offered = ", ".join(name for name, i in (("Model Exchange", md.modelExchange),
+                                                 ("Co-Simulation", md.coSimulation),
+                                                 ("Scheduled Execution",
+                                                  getattr(md, "scheduledExecution", None)))
+                            if i is not None)
+        problems.append(f"{where}: {path} has FMI 3.0 clocks ({', '.join(clocks)}; it offers "
+                        f"{offered}): the native master does not run clocked FMUs "
+                        "(Scheduled Execution, clocked Co-Simulation or Model Exchange)")
+        return None
     iface = md.modelExchange if kind == "ME" else md.coSimulation
     if iface is None:
         problems.append(f"{where}: {path} has no {'Model Exchange' if kind == 'ME' else 'Co-Simulation'}"
                         " interface")
         return None
-    variables = {
-        v.name: Var(v.name, int(v.valueReference),
-                    # an FMI 3.0 array variable is not a scalar the master can exchange
-                    f"{v.type}[]" if getattr(v, "dimensions", None) else
-                    _TYPE_NAMES.get(v.type, v.type), v.causality, v.variability, v.start)
-        for v in md.modelVariables
-    }
+    cs_outputs = spec.get("cs_outputs", "sample")
+    if cs_outputs not in CS_OUTPUTS:
+        problems.append(f"{where}: 'cs_outputs' must be one of "
+                        f"{', '.join(map(repr, CS_OUTPUTS))}, got {cs_outputs!r}")
+        cs_outputs = "sample"
+    elif "cs_outputs" in spec and kind != "CS":
+        problems.append(f"{where}: 'cs_outputs' applies to Co-Simulation FMUs only "
+                        "(kind = 'CS')")
+    variables: dict[str, Var] = {}
+    arrays: dict[str, ArrayVar] = {}
+    for v in md.modelVariables:
+        variables[v.name] = Var(v.name, int(v.valueReference),
+                                # an FMI 3.0 array variable is not a scalar: its elements are
+                                f"{v.type}[]" if getattr(v, "dimensions", None) else
+                                _TYPE_NAMES.get(v.type, v.type), v.causality, v.variability,
+                                v.start)
+        array = _array(v)
+        if array is not None:
+            arrays[v.name] = array
+            for k, element in enumerate(array.elements):
+                variables[element] = Var(element, int(v.valueReference), "Real", v.causality,
+                                         v.variability,
+                                         None if array.start is None else array.start[k],
+                                         array=v.name, index=k)
     inputs = {n for n, v in variables.items() if v.causality == "input"}
     depends: dict[str, set[str] | None] = {}
     for out in md.outputs:
@@ -303,19 +406,65 @@ def _read_fmu(name: str, spec: Mapping[str, Any], base: Path, problems: list[str
         problems.append(f"{where}: 'parameters' must be a table")
         params = {}
     de = md.defaultExperiment
+    states: list[str] = []
+    n_states = 0
+    for d in md.derivatives if kind == "ME" else []:
+        state = d.variable.derivative
+        size = _size(d.variable)
+        if size is None:
+            problems.append(f"{where}: the continuous state {d.variable.name} is an array "
+                            "whose sizes are not known (the master counts states from the "
+                            "dimensions and the structural parameters' start values)")
+            return None
+        n_states += size
+        if state is not None:
+            states.extend(arrays[state.name].elements if state.name in arrays
+                          else [state.name])
     return FmuInstance(
         name=name, path=path.resolve(), fmi_version=version, kind=kind,
         period=None if period is None else float(period), parameters=dict(params),
         identifier=iface.modelIdentifier, guid=md.guid, variables=variables,
-        n_states=len(md.derivatives) if kind == "ME" else 0,
+        n_states=n_states,
         n_event_indicators=(md.numberOfEventIndicators or 0) if kind == "ME" else 0,
         depends=depends,
         default_step=None if de is None or de.stepSize is None else float(de.stepSize),
         variable_step=bool(getattr(md.coSimulation, "canHandleVariableCommunicationStepSize",
                                    True)) if md.coSimulation else True,
-        states=[d.variable.derivative.name for d in md.derivatives
-                if d.variable.derivative is not None] if kind == "ME" else [],
+        states=states if kind == "ME" else [],
+        cs_outputs=str(cs_outputs), arrays=arrays,
     )
+
+
+def _size(v: Any) -> int | None:
+    """Number of values of a model variable: 1 for a scalar, the product of its shape for an
+    array (FMPy resolves the dimensions, structural parameters by their start values), None
+    when the shape is not known."""
+    dims = getattr(v, "dimensions", None)
+    if not dims:
+        return 1
+    shape = tuple(getattr(v, "shape", ()) or ())
+    if len(shape) != len(dims) or not all(isinstance(n, int) and n > 0 for n in shape):
+        return None
+    return math.prod(shape)
+
+
+def _array(v: Any) -> ArrayVar | None:
+    """A Float64 array variable of known shape with its element names, else None."""
+    dims = getattr(v, "dimensions", None)
+    if not dims or v.type != "Float64" or _size(v) is None:
+        return None
+    shape = tuple(int(n) for n in v.shape)
+    elements = tuple(f"{v.name}[{','.join(str(i + 1) for i in idx)}]"
+                     for idx in itertools.product(*(range(n) for n in shape)))
+    start = None
+    if v.start is not None:
+        try:
+            values = tuple(float(x) for x in str(v.start).split())
+        except ValueError:
+            values = ()
+        start = values if len(values) == len(elements) else None
+    sized_by = tuple(d.variable.name for d in dims if getattr(d, "variable", None) is not None)
+    return ArrayVar(v.name, int(v.valueReference), shape, start, elements, sized_by)
 
 
 def _ref(text: Any, fmus: Mapping[str, FmuInstance], where: str, problems: list[str]
@@ -333,14 +482,30 @@ def _ref(text: Any, fmus: Mapping[str, FmuInstance], where: str, problems: list[
                         f"{_closest(var, list(fmus[fmu].variables))}")
         return None
     if v.type not in _EXCHANGED:
-        problems.append(f"{where}: {fmu}.{var} is of type {v.type}; the native master "
-                        "exchanges scalar Real, Integer and Boolean variables (FMI 3.0: "
-                        "Float64, Int32, Boolean)")
+        problems.append(f"{where}: {_not_exchanged(fmus[fmu], var)}")
         return None
     return Ref(fmu, var), v
 
 
+def _not_exchanged(inst: FmuInstance, var: str) -> str:
+    """Why the master cannot connect, record or set ``var``."""
+    v = inst.variables[var]
+    text = (f"{inst.name}.{var} is of type {v.type}; the native master exchanges scalar "
+            "Real, Integer and Boolean variables (FMI 3.0: Float64, Int32, Boolean)")
+    if var in inst.arrays:
+        first = inst.arrays[var].elements[0]
+        return text + f" and the elements of Float64 arrays: name an element ({first}, ...)"
+    if v.type.endswith("[]"):
+        return text + " and the elements of Float64 arrays of known size"
+    if v.type in ("String", "Binary"):
+        return text + f"; {v.type} values are not passed: leave it unconnected (the FMU " \
+            "keeps its start value)"
+    return text
+
+
 def _check_value(v: Var, value: Any) -> str | None:
+    if v.type.endswith("[]"):
+        return f"{v.name} is an array of {v.type[:-2]} of unknown size; it cannot be set"
     if v.type == "Real":
         ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
             math.isfinite(float(value))
@@ -485,7 +650,7 @@ def _read_fmus(raw: Mapping[str, Any], base: Path, problems: list[str]
 
 def _check_parameters(fmus: Mapping[str, FmuInstance], problems: list[str]) -> None:
     """Parameters and start values: the variable exists, may be set, and the value fits its
-    type."""
+    type (a whole array: one value per element)."""
     for inst in fmus.values():
         for pname, value in inst.parameters.items():
             v = inst.variables.get(pname)
@@ -494,6 +659,20 @@ def _check_parameters(fmus: Mapping[str, FmuInstance], problems: list[str]) -> N
                 problems.append(f"{where}: FMU {inst.name!r} has no variable {pname!r}"
                                 f"{_closest(pname, list(inst.variables))}")
                 continue
+            if v.causality == "structuralParameter":
+                sized = [a.name for a in inst.arrays.values() if pname in a.sized_by]
+                problems.append(f"{where}: {pname!r} is a structural parameter"
+                                + (f" (it sizes {', '.join(sized)})" if sized else "")
+                                + "; the master keeps structural parameters at their start "
+                                "values (it does not use configuration mode)")
+                continue
+            if pname in inst.arrays:
+                err = _check_array_value(inst, inst.arrays[pname], value)
+                if err is not None:
+                    problems.append(f"{where}: type mismatch: {err}")
+                    continue
+                v = inst.variables[inst.arrays[pname].elements[0]]
+                value = _flatten(value)[0]
             if v.causality not in ("parameter", "input") and v.start is None:
                 problems.append(f"{where}: causality mismatch: {pname!r} is a "
                                 f"{v.causality} without a start value; only parameters, "
@@ -505,6 +684,21 @@ def _check_parameters(fmus: Mapping[str, FmuInstance], problems: list[str]) -> N
                 continue
             if (err := _check_value(v, value)) is not None:
                 problems.append(f"{where}: type mismatch: {err}")
+
+
+def _check_array_value(inst: FmuInstance, array: ArrayVar, value: Any) -> str | None:
+    """A whole array's value: a (nested) list of finite numbers, one per element."""
+    flat = _flatten(value)
+    if not isinstance(value, list) or len(flat) != array.size:
+        shape = "x".join(map(str, array.shape))
+        return (f"{array.name} is a {shape} Float64 array: give {array.size} numbers "
+                "(a nested or flat list, row-major) or set its elements "
+                f"({array.elements[0]}, ...)")
+    for x in flat:
+        err = _check_value(inst.variables[array.elements[0]], x)
+        if err is not None:
+            return f"{array.name}: {err}"
+    return None
 
 
 def _drive(driven: dict[Ref, str], ref: Ref, by: str, where: str, problems: list[str]) -> None:
