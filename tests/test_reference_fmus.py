@@ -615,7 +615,7 @@ def test_a_failing_fmu_keeps_the_rows_before_the_failure(failing_fmus: dict[str,
         simulate(build_system(sysd))
     msg, exc = str(err.value), err.value
     call = FAILED_CALL[(version, kind)]
-    status = f"fmi{version}Error (the FMU failed; this instance cannot go on)"
+    status = f"fmi{version}Error (the call failed)"
     if kind == "CS":
         assert msg.startswith(f"system 'fails': FMU 'p': {call} failed at t = 0.5 with "
                               f"{status}; the FMU's message: p: "), msg

@@ -360,8 +360,8 @@ static void status_text(const Fmu *f, fmi2Status st, char *buf, size_t len)
                                         "Pending"};
     static const char *const meaning[] = {
         "", "", "the FMU could not carry out the call",
-        "the FMU failed; this instance cannot go on",
-        "the FMU failed fatally; none of its instances can go on",
+        "the call failed",
+        "the FMU failed fatally: none of its instances can be used any more",
         "the FMU wants to finish the step asynchronously, which the master does not do"};
     const int k = (int)st;
     if (k < 0 || k > 5) {
