@@ -356,9 +356,11 @@ def test_types_the_master_does_not_exchange_are_refused_by_name(reference_dir: P
             "Float64, Int32, Boolean)")
     for text in (
         (f"connections[0]: a.String_output is of type String; {tail}; String values are not "
-         "passed: leave it unconnected (the FMU keeps its start value)"),
+         "passed or recorded\n"),
+        (f"connections[0]: b.String_input is of type String; {tail}; String values are not "
+         "passed or recorded (left unconnected, the input keeps its start value)"),
         (f"connections[1]: a.Binary_output is of type Binary; {tail}; Binary values are not "
-         "passed: leave it unconnected (the FMU keeps its start value)"),
+         "passed or recorded\n"),
         f"record.variables[0]: a.Float32_continuous_output is of type Float32; {tail}",
         f"record.variables[1]: c.String_output is of type String; {tail}",
         f"record.variables[2]: a.UInt64_output is of type UInt64; {tail}",

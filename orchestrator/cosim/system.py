@@ -498,8 +498,9 @@ def _not_exchanged(inst: FmuInstance, var: str) -> str:
     if v.type.endswith("[]"):
         return text + " and the elements of Float64 arrays of known size"
     if v.type in ("String", "Binary"):
-        return text + f"; {v.type} values are not passed: leave it unconnected (the FMU " \
-            "keeps its start value)"
+        return text + f"; {v.type} values are not passed or recorded" + (
+            " (left unconnected, the input keeps its start value)"
+            if v.causality == "input" else "")
     return text
 
 
