@@ -249,6 +249,25 @@ def test_stair_counts_seconds_and_ends_the_run_when_it_asks_to(
                                f"({how[(version, kind)]})"), res.stop_reason
 
 
+@pytest.mark.parametrize("version", ["2", "3"])
+def test_a_terminating_cs_fmu_ends_the_model_exchange_integration_there(
+        reference_dir: Path, tmp_path: Path, version: str) -> None:
+    """VanDerPol (ME) beside Stair (CS): when Stair asks to terminate at t = 9 the joint run
+    ends at 9, the ME states integrated up to it (ros23: CS FMUs sample ME ones)."""
+    vdp = _fmu(reference_dir, tmp_path, version, "VanDerPol")
+    stair = _fmu(reference_dir, tmp_path, version, "Stair")
+    sysd = {"system": {"stop": 12.0, "output_interval": 0.1, "rtol": 1e-8, "atol": 1e-10},
+            "fmus": {"v": {"path": str(vdp)},
+                     "s": {"path": str(stair), "kind": "CS", "period": 0.2,
+                           "cs_outputs": "step_end"}},
+            "record": {"variables": ["v.x0", "s.counter"]}}
+    res = simulate(build_system(sysd))
+    assert res.status == "terminated" and res.end_time == pytest.approx(9.0)
+    assert len(res.time) == 91 and res["s.counter"][-1] == 10
+    alone = _run(vdp, "ME", 9.0, 0.1, ["x0"], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(res["v.x0"], alone["m.x0"], atol=1e-5)
+
+
 def _write_system(path: Path, text: str) -> Path:
     path.write_text(text, encoding="utf-8")
     return path
