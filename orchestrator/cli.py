@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from orchestrator import __version__
 from orchestrator.common.errors import ExoError, UsageError, explain
@@ -135,7 +136,7 @@ def _simulate(args: argparse.Namespace) -> int:
     if Path(args.system).suffix.lower() == ".ssp":
         raise UsageError(f"{args.system}: SSP import is not implemented yet (exo ssp export "
                          "writes SSP); give a system file (.toml) or an FMU (.fmu)")
-    from orchestrator.cosim.master import run_system
+    from orchestrator.cosim.master import MasterError, run_system
 
     given = [f"--{d.replace('_', '-')}" for d in _FMU_ONLY if getattr(args, d)]
     if given:
@@ -146,11 +147,28 @@ def _simulate(args: argparse.Namespace) -> int:
             f"system.{key}={getattr(args, d)!r}"
             for d, key in _BOTH.items() if getattr(args, d) is not None]
     out = Path(args.out) if args.out else BUILD_DIR / "simulate" / Path(args.system).stem
-    result, metrics = run_system(args.system, out, [*sets, *args.set])
-    print(f"exo simulate: {Path(args.system).name}: {result.time[-1] - result.time[0]:g} s "
+    try:
+        result, metrics = run_system(args.system, out, [*sets, *args.set])
+    except MasterError as exc:
+        return _report_failed_run(Path(args.system).name, exc, out)
+    span = result.time[-1] - result.time[0] if len(result.time) else 0.0
+    print(f"exo simulate: {Path(args.system).name}: {span:g} s "
           f"simulated in {result.wall_time:.3g} s ({result.real_time_factor:.0f}x real time)")
+    if result.stop_reason:
+        print(f"exo simulate: the run ended at t = {result.end_time:.9g} ({result.status}): "
+              f"{result.stop_reason}")
     print(f"exo simulate: results in {out.resolve()} (metrics: {metrics.name})")
     return 0
+
+
+def _report_failed_run(name: str, exc: Any, out: Path) -> int:
+    """A run that failed: the error, where the rows before the failure were kept; exit 1."""
+    print(f"exo simulate: {name}: the run failed: {exc}", file=sys.stderr)
+    if exc.written is not None:
+        rows = 0 if exc.result is None else len(exc.result.time)
+        print(f"exo simulate: the {rows} rows before the failure are in {out.resolve()} "
+              f"(metrics: {exc.written.name}, status failed)", file=sys.stderr)
+    return 1
 
 
 def _simulate_fmu(args: argparse.Namespace) -> int:
@@ -167,7 +185,12 @@ def _simulate_fmu(args: argparse.Namespace) -> int:
         log_fmi_calls=Path(args.log_fmi_calls) if args.log_fmi_calls else None)
     fmu = Path(args.system)
     out = Path(args.out) if args.out else BUILD_DIR / "simulate" / fmu.stem
-    run = single_fmu.run(fmu, out, opts)
+    from orchestrator.cosim.master import MasterError
+
+    try:
+        run = single_fmu.run(fmu, out, opts)
+    except MasterError as exc:
+        return _report_failed_run(fmu.name, exc, out)
     for note in run.description.notes:
         print(f"exo simulate: note: {note}", file=sys.stderr)
     res, system = run.result, run.system

@@ -29,21 +29,12 @@ from orchestrator.common.paths import FMU_DIR, REPO_ROOT
 from orchestrator.common.results import read_config
 from orchestrator.cosim import fmu_info, single_fmu
 from orchestrator.cosim.system import SystemDescriptionError
+from tests.project_data import REFERENCE_FMUS_MISSING, reference_fmus
 
-
-def _reference_dir() -> Path | None:
-    env = os.environ.get("EXO_REFERENCE_FMUS")
-    if env:
-        return Path(env)
-    for parent in REPO_ROOT.parents:
-        cand = parent / "shared" / "fixtures" / "reference-fmus"
-        if cand.is_dir():
-            return cand
-    return None
-
-
-REF = _reference_dir()
-needs_ref = pytest.mark.skipif(REF is None, reason="Reference FMUs not found")
+REF = reference_fmus()
+if REF is None and os.environ.get("EXO_REQUIRE_REFERENCE_FMUS"):
+    raise RuntimeError(REFERENCE_FMUS_MISSING)
+needs_ref = pytest.mark.skipif(REF is None, reason=REFERENCE_FMUS_MISSING)
 
 
 def ref(version: str, model: str) -> Path:
@@ -195,9 +186,9 @@ def test_input_file_problems_are_named(tmp_path, capsys) -> None:
 @pytest.mark.parametrize("version", ["2", "3"])
 def test_cs_is_the_default_and_equals_fmpy(tmp_path, capsys, version) -> None:
     """HumanArm as Co-Simulation (the default: the FMU offers it) with a start value, against
-    FMPy stepping the same FMU at the same communication points. The master records a CS
-    FMU's outputs as it holds them: the row at t carries the outputs of the step from t to
-    t + h, which FMPy (and fmusim) label t + h."""
+    FMPy stepping the same FMU at the same communication points. One FMU run alone records
+    a CS FMU's outputs the FMI way (``cs_outputs = "step_end"``): the row at t + h carries the
+    outputs after the step from t to t + h, as FMPy (and fmusim) label them."""
     fmu = FMU_DIR / f"fmi{version}" / "HumanArm.fmu"
     rc, out, _ = exo(capsys, "simulate", fmu, "--start-value", "tau_h=0.5", "--stop-time", "1",
                      "--output-interval", "0.005", "--out", tmp_path)
@@ -207,7 +198,7 @@ def test_cs_is_the_default_and_equals_fmpy(tmp_path, capsys, version) -> None:
                           output_interval=0.005, start_values={"tau_h": 0.5})
     assert len(ours["time"]) == len(theirs) == 201
     for name in ("theta_2", "omega_2", "tau_act"):
-        np.testing.assert_allclose(ours[name][:-1], theirs[name][1:], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(ours[name], theirs[name], rtol=1e-12, atol=1e-15)
 
 
 def test_cs_step_size_and_output_variables(tmp_path, capsys) -> None:
@@ -406,7 +397,8 @@ def test_describe_is_a_system_description(tmp_path) -> None:
     fmu = ref("3", "Dahlquist")
     desc = single_fmu.describe(fmu, single_fmu.Options(interface="cs", start_values=["k=2"]))
     assert desc.raw["fmus"]["Dahlquist"] == {"path": str(fmu.resolve()), "kind": "CS",
-                                            "period": 0.1, "parameters": {"k": 2}}
+                                            "period": 0.1, "parameters": {"k": 2},
+                                            "cs_outputs": "step_end"}
     assert desc.raw["system"]["stop"] == 10.0 and desc.raw["system"]["output_interval"] == 0.1
     assert desc.raw["record"] == {"variables": ["Dahlquist.x"]}
     with pytest.raises(SystemDescriptionError, match="--interface cs: the FMU has no"):

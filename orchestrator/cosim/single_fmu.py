@@ -217,6 +217,9 @@ def _settings(md: Any, opts: Options, interface: str, spec: dict[str, Any],
     if opts.solver is not None:
         sysd["solver"] = opts.solver
     if interface == "cs":
+        # outputs after DoStep(t, h) are the FMU's values at t + h (FMI; fmusim and FMPy
+        # record them there), not the sampled-controller rule "held from t" of system files
+        spec["cs_outputs"] = "step_end"
         fixed = md.coSimulation is not None and not getattr(
             md.coSimulation, "canHandleVariableCommunicationStepSize", True)
         spec["period"] = (opts.step_size if opts.step_size is not None
@@ -342,13 +345,30 @@ def run(fmu: str | Path, out: Path, opts: Options | None = None) -> Run:
     """Simulate ``fmu`` alone with ``opts`` through ``build_system`` and the native master;
     write ``<model>.parquet``/``.csv`` (configuration in the Parquet metadata) and
     ``metrics.json`` into ``out``."""
-    import pyarrow as pa
-
-    from orchestrator.common.results import sha256_file, write_metrics, write_timeseries
-    from orchestrator.cosim.master import run_config, simulate
+    from orchestrator.common.results import sha256_file
+    from orchestrator.cosim.master import MasterError, failed_result, simulate, write_run
 
     fmu, opts = Path(fmu), opts or Options()
     desc = describe(fmu, opts)
+
+    def configure(cfg: dict[str, Any]) -> None:
+        inst_cfg = cfg["fmus"][desc.instance]
+        inst_cfg["path"] = str(fmu.resolve())
+        inst_cfg["sha256"] = sha256_file(fmu)
+        cfg["source"] = str(fmu.resolve())
+        cfg["single_fmu"] = {
+            "interface": desc.interface, "instance": desc.instance,
+            "start_values": list(opts.start_values),
+            "input_file": None if opts.input_file is None
+            else str(Path(opts.input_file).resolve()),
+            "output_variables": None if opts.output_variables is None
+            else list(opts.output_variables),
+            "fmi_call_log": None if opts.log_fmi_calls is None
+            else str(Path(opts.log_fmi_calls).resolve()),
+            "notes": desc.notes,
+        }
+
+    strip = f"{desc.instance}."
     with tempfile.TemporaryDirectory(prefix="exo-single-") as tmp:
         if opts.log_fmi_calls is not None:
             from orchestrator.cosim.call_log import logged_copy
@@ -360,30 +380,11 @@ def run(fmu: str | Path, out: Path, opts: Options | None = None) -> Run:
         except SystemDescriptionError as exc:
             raise SystemDescriptionError(str(fmu), [desc.translate(p) for p in exc.problems]
                                          ) from None
-        result = simulate(system)
-        cfg = run_config(system, result)
-    inst_cfg = cfg["fmus"][desc.instance]
-    inst_cfg["path"] = str(fmu.resolve())
-    inst_cfg["sha256"] = sha256_file(fmu)
-    cfg["source"] = str(fmu.resolve())
-    cfg["single_fmu"] = {
-        "interface": desc.interface, "instance": desc.instance,
-        "start_values": list(opts.start_values),
-        "input_file": None if opts.input_file is None else str(Path(opts.input_file).resolve()),
-        "output_variables": None if opts.output_variables is None else list(opts.output_variables),
-        "fmi_call_log": None if opts.log_fmi_calls is None
-        else str(Path(opts.log_fmi_calls).resolve()),
-        "notes": desc.notes,
-    }
-    prefix = f"{desc.instance}."
-    columns = {"time": result.time,
-               **{k.removeprefix(prefix): v for k, v in result.values.items()}}
-    parquet, _ = write_timeseries(out, system.name, pa.table(columns), cfg)
-    metrics: dict[str, float] = {
-        "wall_time_s": result.wall_time,
-        "real_time_factor": result.real_time_factor,
-        **{f"native_{k}": float(v) for k, v in result.stats.items()},
-        **{f"final.{k.removeprefix(prefix)}": float(v[-1])
-           for k, v in result.values.items() if len(v)},
-    }
-    return Run(result, write_metrics(out, metrics, cfg), parquet, desc, system)
+        try:
+            result = simulate(system)
+        except MasterError as exc:
+            exc.written = write_run(system, failed_result(system, exc), out, strip,
+                                    configure)[1]
+            raise
+        parquet, metrics = write_run(system, result, out, strip, configure)
+    return Run(result, metrics, parquet, desc, system)
