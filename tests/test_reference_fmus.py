@@ -576,7 +576,7 @@ bool model_event_update(ModelData *m)
 @pytest.fixture(scope="module")
 def failing_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from codegen.build import build_fmus
-    from tests.test_codegen import write_manifest
+    from tests.models import write_manifest
 
     root = tmp_path_factory.mktemp("failing_fmu")
     src = root / "FailsAt"
