@@ -25,8 +25,10 @@ What the .ssd carries:
 - ``DefaultExperiment`` (start, stop) with two annotations: ``com.opensimulationplatform``
   (``osp:FixedStepAlgorithm baseStepSize`` = the smallest Co-Simulation period, or the output
   interval when there is none, and ``osp:StepSizeHint`` per CS component with its period;
-  libcosim reads these) and ``org.exo-toolchain.system`` (output interval, tolerances,
-  sample periods: what our master needs and SSP 1.0 has no element for).
+  libcosim reads these) and ``org.exo-toolchain.system`` (``exo:Master``: output interval,
+  tolerances, largest step, solver, and an ``exo:Record`` per ``[record]`` variable: what our
+  master needs and SSP 1.0 has no element for; :mod:`orchestrator.interop.ssp_import` reads
+  them back).
 
 What SSP 1.0 cannot carry, and what becomes of it (each listed in :attr:`SspExport.warnings`
 and in an ``org.exo-toolchain.unexported`` annotation of the System):
@@ -39,7 +41,8 @@ and in an ``org.exo-toolchain.unexported`` annotation of the System):
 - ``[[noise]]`` is dropped (the connection or start value of its input stays);
 - ``[[events]]`` (scheduled changes of tunable parameters) are dropped: the parameter keeps
   its value from the start;
-- ``[record]`` and ``signal_step`` have no meaning outside our master.
+- ``signal_step`` and ``seed`` have no meaning without signals and noise (``[record]`` is kept
+  in our annotation).
 """
 
 from __future__ import annotations
@@ -71,6 +74,8 @@ NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "ssm": "http://ssp-standard.org/SSP1/SystemStructureParameterMapping",
+    "ssb": "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
     "exo": "urn:exo-toolchain:ssp",
 }
@@ -448,7 +453,11 @@ def _default_experiment(root: ET.Element, system: System) -> None:
     ann = _annotation(exp, EXO_SYSTEM_ANNOTATION)
     settings = {"outputInterval": system.output_interval, "relativeTolerance": system.rtol,
                 "absoluteTolerance": system.atol, "maximumStepSize": system.max_step}
-    ET.SubElement(ann, _q("exo", "Master"), {k: repr(float(v)) for k, v in settings.items()})
+    master = ET.SubElement(ann, _q("exo", "Master"),
+                           {**{k: repr(float(v)) for k, v in settings.items()},
+                            "solver": system.solver})
+    for ref in system.record:
+        ET.SubElement(master, _q("exo", "Record"), {"name": str(ref)})
 
 
 def _write_archive(path: Path, root: ET.Element, system: System, resources: dict[str, str],
