@@ -132,9 +132,8 @@ _BOTH = {"start_time": "start", "stop_time": "stop", "output_interval": "output_
 def _simulate(args: argparse.Namespace) -> int:
     if Path(args.system).suffix.lower() == ".fmu":
         return _simulate_fmu(args)
-    if Path(args.system).suffix.lower() == ".ssp":
-        raise UsageError(f"{args.system}: SSP import is not implemented yet (exo ssp export "
-                         "writes SSP); give a system file (.toml) or an FMU (.fmu)")
+    if Path(args.system).suffix.lower() in (".ssp", ".ssd"):
+        return _simulate_ssp(args)
     from orchestrator.cosim.master import run_system
 
     given = [f"--{d.replace('_', '-')}" for d in _FMU_ONLY if getattr(args, d)]
@@ -184,6 +183,58 @@ def _simulate_fmu(args: argparse.Namespace) -> int:
     return 0
 
 
+def _simulate_ssp(args: argparse.Namespace) -> int:
+    from orchestrator.interop import ssp_import
+
+    given = [f"--{d.replace('_', '-')}" for d in _FMU_ONLY
+             if d not in ("interface", "output_variables") and getattr(args, d)]
+    if given:
+        raise UsageError(f"{', '.join(given)} appl{'y' if len(given) > 1 else 'ies'} to one FMU "
+                         "(exo simulate MODEL.fmu); for an SSP set values with --set "
+                         "COMPONENT.VARIABLE=VALUE")
+    sets = [f'system.{key}="{getattr(args, d)}"' if d == "solver" else
+            f"system.{key}={getattr(args, d)!r}"
+            for d, key in _BOTH.items() if getattr(args, d) is not None]
+    ssp = Path(args.system)
+    out = Path(args.out) if args.out else BUILD_DIR / "simulate" / ssp.stem
+    opts = ssp_import.Options(interface=args.interface, overrides=[*sets, *args.set],
+                              output_variables=args.output_variables)
+    run = ssp_import.run(ssp, out, opts)
+    for note in run.imported.notes:
+        print(f"exo simulate: note: {note}", file=sys.stderr)
+    res, system = run.result, run.system
+    comps = ", ".join(f"{n} {f.kind}" + (f" {f.period:g} s" if f.period else "")
+                      for n, f in system.fmus.items())
+    print(f"exo simulate: {ssp.name} (SSP, {comps}): {system.start:g} .. {system.stop:g} s, "
+          f"{len(res.time)} rows of {len(res.values)} variables, in {res.wall_time:.3g} s")
+    print(f"exo simulate: results in {out.resolve()} ({run.timeseries.name}, .csv, "
+          f"{run.metrics.name})")
+    return 0
+
+
+def _validate_ssp(path: Path, sets: list[str], interface: str | None) -> int:
+    from orchestrator.interop import ssp_import
+
+    res = ssp_import.validate(path, ssp_import.Options(interface=interface, overrides=sets))
+    for note in res.imported.notes:
+        print(f"{path}: note: {note}")
+    for problem in res.schema:
+        print(f"{path}: warning: not valid against the SSP 1.0 schema (FMPy's XSD): {problem}")
+    system = res.system
+    comps = ", ".join(f"{n} (FMI {f.fmi_version}.0 {f.kind}"
+                      + (f", step {f.period:g} s)" if f.period else ")")
+                      for n, f in system.fmus.items())
+    n_values = sum(len(f.parameters) for f in system.fmus.values())
+    def n(count: int, what: str) -> str:
+        return f"{count} {what}{'' if count == 1 else 's'}"
+
+    print(f"{path}: valid SSP system {system.name}: {n(len(system.fmus), 'component')} "
+          f"({comps}), {n(len(system.connections), 'connection')}, "
+          f"{n(n_values, 'parameter value')}, "
+          f"{system.start:g} .. {system.stop:g} s; solver {system.integrator}")
+    return 0
+
+
 def _info(args: argparse.Namespace) -> int:
     from orchestrator.cosim import fmu_info
 
@@ -218,10 +269,13 @@ def _validate(args: argparse.Namespace) -> int:
         print(f"{path}: valid (FMI {md['fmi_version']}, {kinds}; FMPy's validation and exo's "
               "checks)")
         return 0
+    if path.suffix.lower() in (".ssp", ".ssd"):
+        return _validate_ssp(path, args.set, args.interface)
+    if args.interface:
+        raise UsageError("--interface applies to an SSP (exo validate SYSTEM.ssp)")
     if path.suffix.lower() != ".toml":
-        what = " (SSP validation is not implemented yet)" if path.suffix.lower() == ".ssp" else ""
-        raise UsageError(f"{path}: give an FMU (.fmu), a system or a scenario file (.toml)"
-                         f"{what}")
+        raise UsageError(f"{path}: give an FMU (.fmu), a system or a scenario file (.toml) "
+                         "or an SSP (.ssp)")
     import tomllib
 
     try:
@@ -358,22 +412,27 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     from orchestrator.cosim.system import SOLVERS
 
     sim = sub.add_parser(
-        "simulate", help="co-simulate a system description (TOML) or run one FMU",
-        description="Co-simulate a system file, or run one FMU alone with the options of "
-        "fmusim and FMPy (defaults from the FMU's DefaultExperiment; interface: "
-        "Co-Simulation when the FMU offers it, else Model Exchange, as fmusim chooses). "
+        "simulate", help="co-simulate a system description (TOML or SSP) or run one FMU",
+        description="Co-simulate a system file or an SSP 1.0 archive, or run one FMU alone "
+        "with the options of fmusim and FMPy (defaults from the FMU's DefaultExperiment; "
+        "interface: Co-Simulation when the FMU offers it, else Model Exchange, as fmusim "
+        "chooses). An SSP runs its components, connections, parameter bindings and default "
+        "experiment (orchestrator/interop/ssp_import.py). "
         "Examples: exo simulate examples/systems/plant_arm.toml --stop-time 2; "
         "exo simulate build/fmus/fmi2/HumanArm.fmu --interface me --start-value tau_h=0.5; "
         "exo simulate build/fmus/fmi3/ExoskeletonPlant.fmu --stop-time 1 "
-        "--log-fmi-calls calls.log")
-    sim.add_argument("system", metavar="SYSTEM.toml|MODEL.fmu",
-                     help="system file (e.g. examples/systems/plant_arm.toml) or an FMU "
-                     "(e.g. build/fmus/fmi2/HumanArm.fmu)")
+        "--log-fmi-calls calls.log; "
+        "exo ssp export examples/systems/plant_arm.toml --out plant_arm.ssp && "
+        "exo simulate plant_arm.ssp")
+    sim.add_argument("system", metavar="SYSTEM.toml|MODEL.fmu|SYSTEM.ssp",
+                     help="system file (e.g. examples/systems/plant_arm.toml), an FMU "
+                     "(e.g. build/fmus/fmi2/HumanArm.fmu) or an SSP 1.0 archive (.ssp, or "
+                     "an unpacked one's .ssd)")
     sim.add_argument("--out", default=None, help="output directory "
                      "(default build/simulate/<system or FMU name>)")
     sim.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
-                     help="system file: override FMU.PARAMETER=VALUE or system.KEY=VALUE; "
-                     "FMU: the same as --start-value NAME=VALUE (repeatable)")
+                     help="system file or SSP: override FMU.PARAMETER=VALUE or "
+                     "system.KEY=VALUE; FMU: the same as --start-value NAME=VALUE (repeatable)")
     both = sim.add_argument_group("run settings (an FMU, or a system file as --set system.KEY)")
     both.add_argument("--start-time", type=float, default=None, metavar="T",
                       help="start time in s (default: DefaultExperiment startTime, else 0; "
@@ -395,7 +454,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     one = sim.add_argument_group("one FMU (MODEL.fmu)")
     one.add_argument("--interface", choices=("me", "cs"), default=None,
                      help="Model Exchange (integrated by the master) or Co-Simulation (the "
-                     "FMU steps itself); default cs when the FMU offers it, else me")
+                     "FMU steps itself); default cs when the FMU offers it, else me. SSP: "
+                     "for the components whose implementation is \"any\"")
     one.add_argument("--step-size", type=float, default=None, metavar="H",
                      help="CS: communication step in s (default: the output interval, or the "
                      "DefaultExperiment stepSize of a fixed-step FMU); ME: the solver's "
@@ -409,7 +469,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
                      "linearly, the others held)")
     one.add_argument("--output-variables", action="extend", nargs="+", default=None,
                      metavar="NAME", help="variables to record (names, or comma-separated; "
-                     "default: the outputs)")
+                     "default: the outputs). SSP: COMPONENT.VARIABLE names (default: the "
+                     "exporter's list, else every output)")
     one.add_argument("--log-fmi-calls", default=None, metavar="FILE",
                      help="write every FMI call with its arguments and status to FILE")
     sim.set_defaults(func=_simulate)
@@ -446,14 +507,19 @@ def make_parser() -> argparse.ArgumentParser:
                       help="the FMU (e.g. build/fmus/fmi2/ExoskeletonPlant.fmu)")
     info.add_argument("--json", action="store_true", help="print a JSON document instead")
     info.set_defaults(func=_info)
-    val = sub.add_parser("validate", help="check an FMU (FMPy's validation and exo's checks) "
-                         "or a system or scenario file; exit 1 with the problems")
-    val.add_argument("file", metavar="MODEL.fmu|SYSTEM.toml",
+    val = sub.add_parser("validate", help="check an FMU (FMPy's validation and exo's checks), "
+                         "a system or scenario file or an SSP; exit 1 with the problems")
+    val.add_argument("file", metavar="MODEL.fmu|SYSTEM.toml|SYSTEM.ssp",
                      help="an FMU (e.g. build/fmus/fmi3/HumanArm.fmu), a system file (e.g. "
-                     "examples/systems/plant_arm.toml) or a scenario file")
+                     "examples/systems/plant_arm.toml), a scenario file or an SSP 1.0 "
+                     "archive (XML, referenced files, names, types, units: the import of "
+                     "exo simulate SYSTEM.ssp without the run)")
     val.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
-                     help="system or scenario file: check with FMU.PARAMETER=VALUE or "
+                     help="system or scenario file or SSP: check with FMU.PARAMETER=VALUE or "
                      "system.KEY=VALUE overrides (repeatable)")
+    val.add_argument("--interface", choices=("me", "cs"), default=None,
+                     help="SSP: check the components whose implementation is \"any\" as Model "
+                     "Exchange or Co-Simulation (as exo simulate --interface)")
     val.set_defaults(func=_validate)
 
     scen = sub.add_parser("scenario", help="the seeds' experiments (orchestrator/scenarios/library)")

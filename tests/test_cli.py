@@ -176,8 +176,8 @@ def test_usage_errors_exit_2(capsys) -> None:
     assert rc == 2 and err.startswith("exo scenario run: give scenario names or --all")
     rc, _, err = exo(capsys, "simulate", PLANT_ARM, "--start-value", "k=2")
     assert rc == 2 and "--start-value applies to one FMU" in err
-    rc, _, err = exo(capsys, "simulate", "system.ssp")
-    assert rc == 2 and "SSP import is not implemented yet" in err
+    rc, _, err = exo(capsys, "simulate", "system.ssp", "--step-size", "1")
+    assert rc == 2 and "--step-size applies to one FMU" in err
     rc, _, err = exo(capsys, "simulate")                       # argparse's own
     assert rc == 2 and "required" in err
 
