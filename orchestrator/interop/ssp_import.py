@@ -791,7 +791,7 @@ class _Reader:
                 cname, _, var = v.target.partition(".")
                 target = self.components.get(cname)
                 if target is None or not var:
-                    self.notes.append(f"{owner}, {v.origin}: parameter {v.target!r} names no "
+                    self.notes.append(f"{v.origin}: parameter {v.target!r} names no "
                                       "variable of a component (COMPONENT.VARIABLE): ignored")
                     continue
                 self.assign(target, var, v)
@@ -822,7 +822,7 @@ class _Reader:
                 return []
             origin = f"inline ParameterSet {pset.get('name', '')!r}"
         if pset.tag != _q("ssv", "ParameterSet"):
-            p.append(f"{where} {origin}: the root element is {_local(pset.tag)[1]!r}, not "
+            p.append(f"{where} ({origin}): the root element is {_local(pset.tag)[1]!r}, not "
                      "ssv:ParameterSet")
             return []
         self.units.add_ssc(pset.find("ssv:Units", NS))
@@ -830,7 +830,7 @@ class _Reader:
         prefix = b.get("prefix", "")
         values: list[_Value] = []
         for par in pset.iterfind("ssv:Parameters/ssv:Parameter", NS):
-            v = self.parameter(par, prefix, mapping, f"{where} {origin}")
+            v = self.parameter(par, prefix, mapping, f"{where} ({origin})")
             if v is not None:
                 values.append(v)
         return values
@@ -936,7 +936,9 @@ class _Reader:
     def assign(self, comp: _Component, name: str, v: _Value) -> None:
         """Bind ``v`` to the variable ``name`` of ``comp`` (later bindings override)."""
         var = comp.variables.get(name)
-        where = f"{v.origin}: parameter {name!r} of component {comp.name!r}"
+        where = f"{v.origin}, parameter {v.target!r}"
+        if v.target != name:      # a system-level binding: COMPONENT.VARIABLE
+            where += f" (variable {name!r} of component {comp.name!r})"
         if var is None:
             self.notes.append(f"{where}: the FMU has no such variable; ignored (SSP 1.0 "
                               "ignores parameter values that match no variable)"
