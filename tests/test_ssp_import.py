@@ -304,6 +304,13 @@ def test_hand_made_ssp_runs_dahlquist_with_k2(tmp_path: Path, capsys, version: s
     rc, out, _ = exo(capsys, "validate", ssp)
     assert rc == 0 and f"valid SSP system dahlquist: 1 component (decay (FMI {version}.0 ME))" \
         in out and "warning" not in out
+    # --set overrides the binding; the default output interval follows --stop-time
+    rc, _, err = exo(capsys, "simulate", ssp, "--set", "decay.k=3", "--stop-time", "1",
+                     "--out", tmp_path / "k3")
+    assert rc == 0, err
+    res = table(tmp_path / "k3" / "dahlquist.parquet")
+    assert len(res["time"]) == 501 and res["time"][-1] == pytest.approx(1.0)
+    np.testing.assert_allclose(res["decay.x"], np.exp(-3.0 * res["time"]), rtol=0, atol=2e-5)
 
 
 @needs_ref

@@ -86,6 +86,7 @@ from orchestrator.cosim.system import (
     SystemDescriptionError,
     apply_overrides,
     build_system,
+    parse_value,
 )
 from orchestrator.interop.ssp import (
     CONNECTOR_KINDS,
@@ -199,6 +200,7 @@ class _Package:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.zip: zipfile.ZipFile | None = None
+        path = path.resolve()
         if not path.is_file():
             raise _Fatal("no such file" if not path.exists() else "not a file")
         if path.suffix.lower() == ".ssd":
@@ -400,6 +402,17 @@ def _bool(text: str) -> bool:
     raise ValueError(f"{text!r} is not a Boolean (true, false, 1, 0)")
 
 
+def _overridden(opts: Options, key: str, value: float) -> float:
+    """``value``, or the last ``--set system.KEY=...`` of ``opts`` when it is a number."""
+    for item in opts.overrides:
+        lhs, _, rhs = item.partition("=")
+        if lhs.strip() == f"system.{key}":
+            parsed = parse_value(rhs.strip())
+            if isinstance(parsed, (int, float)) and not isinstance(parsed, bool):
+                value = float(parsed)
+    return value
+
+
 def _linear(factor: float, offset: float, kind: str, value: Any) -> Any:
     """ssc:LinearTransformation of a parameter value (Real values only)."""
     if kind != "Real":
@@ -434,6 +447,8 @@ class _Reader:
         self.fmu_sources: dict[str, str] = {}
         self.components: dict[str, _Component] = {}
         self.failed: set[str] = set()
+        self.base_step: float | None = None          # osp:FixedStepAlgorithm baseStepSize
+        self.master: ET.Element | None = None        # our exo:Master annotation
 
     # -- document --
 
@@ -488,8 +503,6 @@ class _Reader:
             self.notes.append(f"no DefaultExperiment stopTime: the run stops at {stop:g} s "
                               "(start + 1 s; --stop-time sets it)")
         sysd["start"], sysd["stop"] = start, stop
-        self.base_step: float | None = None
-        self.master: ET.Element | None = None
         if de is not None:
             alg = de.find(f"ssd:Annotations/ssc:Annotation[@type='{OSP_ANNOTATION}']"
                           "/osp:Algorithm/osp:FixedStepAlgorithm", NS)
@@ -510,7 +523,8 @@ class _Reader:
             if self.master.get("solver"):
                 sysd["solver"] = self.master.get("solver")
         if "output_interval" not in sysd:
-            span = stop - start
+            # over the run as the options set it (--stop-time is --set system.stop=...)
+            span = _overridden(self.opts, "stop", stop) - _overridden(self.opts, "start", start)
             sysd["output_interval"] = self.base_step or (span / 500 if span > 0 else 1e-3)
         return sysd
 
@@ -581,7 +595,7 @@ class _Reader:
         except ValueError as exc:
             p.append(f"{label}: source {exc}")
             return None
-        if origin == str(path) and self.pkg.zip is not None:
+        if origin == str(path) and self.pkg.zip is not None and not urlsplit(source).scheme:
             self.notes.append(f"{label}: {source} is not in the archive; using {path}")
         try:
             md = read_model_description(str(path))
@@ -597,6 +611,9 @@ class _Reader:
         if kind == "CS":
             spec["period"] = self.period(el, md, sysd, label)
         self.where[f"fmus.{name}"] = label
+        self.where[f"fmus.{name}: 'period'"] = (f"{label}: the Co-Simulation step "
+                                                "(osp:StepSizeHint, else the base step or the "
+                                                "output interval)")
         variables = {v.name: v for v in md.modelVariables}
         units = {n: u for n, v in variables.items() if (u := _fmi_unit(v))}
         comp = _Component(name=name, el=el, path=path, md=md, variables=variables, units=units,
@@ -629,8 +646,10 @@ class _Reader:
                                  "ModelExchange, CoSimulation")
             return None
         if wanted not in offered:
+            has = " and ".join(names[k] for k in offered) or "neither Model Exchange nor " \
+                "Co-Simulation"
             self.problems.append(f"{label}: {how}, but {source} has no {names[wanted]} "
-                                 f"interface (it offers {', '.join(names[k] for k in offered)})")
+                                 f"interface (it offers {has})")
             return None
         return wanted
 
