@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from ctypes import byref
+from ctypes import POINTER, byref, c_bool, c_double, c_int, c_void_p
 from typing import Any
 
 from fmpy import calloc, extract, free, read_model_description
@@ -23,6 +23,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2EventInfo,
 )
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.logging import addLoggerProxy
@@ -205,3 +206,59 @@ def evaluate(model: str, values: Mapping[str, Any], outputs: list[str],
     with instance(model, fmi_version, "ME", params=values) as inst:
         return {name: inst.get(name) for name in outputs}
 
+
+
+def raw_do_step(inst: Instance) -> Callable[[float, float], int]:
+    """``step(t, h) -> status``: the FMU's fmi2DoStep / fmi3DoStep called directly through
+    ctypes (no FMPy wrapper, logging or exception per call), for tight loops of 10^6 steps.
+    The status is the C return value (0: OK, 3: error)."""
+    dll, c = inst.fmu.dll, inst.fmu.component
+    if inst.fmi_version == "2":
+        f2 = dll.fmi2DoStep
+        f2.argtypes = [c_void_p, c_double, c_double, c_int]
+        f2.restype = c_int
+        return lambda t, h: f2(c, t, h, 1)
+    f3 = dll.fmi3DoStep
+    f3.argtypes = [c_void_p, c_double, c_double, c_bool, *[POINTER(c_bool)] * 3,
+                   POINTER(c_double)]
+    f3.restype = c_int
+    flags = [byref(c_bool()) for _ in range(3)]
+    last = byref(c_double())
+    return lambda t, h: f3(c, t, h, True, *flags, last)
+
+
+def raw_time_event(inst: Instance) -> Callable[[float], tuple[int, float]]:
+    """Model Exchange: ``event(t) -> (status, nextEventTime)`` makes one event iteration at
+    time t as a fixed-step importer does (SetTime(t), EnterEventMode, NewDiscreteStates /
+    UpdateDiscreteStates, EnterContinuousTimeMode), the C functions called through ctypes;
+    the status is the first non-zero one (0: all OK); nextEventTime is NaN when undefined."""
+    dll, c = inst.fmu.dll, inst.fmu.component
+    v = inst.fmi_version
+    set_time, enter_event, enter_cont = (getattr(dll, f"fmi{v}{n}") for n in
+                                         ("SetTime", "EnterEventMode", "EnterContinuousTimeMode"))
+    set_time.argtypes = [c_void_p, c_double]
+    for f in (set_time, enter_event, enter_cont):
+        f.restype = c_int
+    enter_event.argtypes = enter_cont.argtypes = [c_void_p]
+    if v == "2":
+        info = fmi2EventInfo()
+        update = dll.fmi2NewDiscreteStates
+        update.argtypes = [c_void_p, POINTER(fmi2EventInfo)]
+        update.restype = c_int
+        ref = byref(info)
+
+        def event2(t: float) -> tuple[int, float]:
+            status = (set_time(c, t) or enter_event(c) or update(c, ref) or enter_cont(c))
+            return status, info.nextEventTime if info.nextEventTimeDefined else float("nan")
+        return event2
+    flags = [c_bool() for _ in range(5)]
+    next_time = c_double()
+    update3 = dll.fmi3UpdateDiscreteStates
+    update3.argtypes = [c_void_p, *[POINTER(c_bool)] * 5, POINTER(c_double)]
+    update3.restype = c_int
+    refs = [byref(f) for f in flags] + [byref(next_time)]
+
+    def event3(t: float) -> tuple[int, float]:
+        status = (set_time(c, t) or enter_event(c) or update3(c, *refs) or enter_cont(c))
+        return status, next_time.value if flags[4].value else float("nan")
+    return event3

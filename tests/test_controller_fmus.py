@@ -24,7 +24,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from codegen.manifest import ManifestError, load_manifest
-from tests.fmi_helpers import Instance, fmu_file
+from tests.fmi_helpers import Instance, fmu_file, raw_do_step, raw_time_event
 from tests.models import BuildTestFmus
 
 # ---------------------------------------------------------------------------------------
@@ -232,6 +232,112 @@ def test_me_announces_sample_instants_as_time_events(filter_fmus: dict[str, str]
             assert y == pytest.approx(float(closed_form(np.array(k), a)), rel=1e-12)
 
 
+def accumulated_points(t0: float, h: float, n: int) -> list[float]:
+    """The communication points t0, t0 + h, ... of an importer that accumulates t += h in
+    double (n + 1 points)."""
+    points, t = [t0], t0
+    for _ in range(n):
+        t += h
+        points.append(t)
+    return points
+
+
+# the former tolerance 1e-9 Ts + 4 eps |t| rejected t += 1e-3 after 11,636 steps from t0 = 0
+@pytest.mark.parametrize("t0", [0.0, 1e3])
+def test_cs_accumulated_points_run_on_the_fmus_own_grid(filter_slave: Instance,
+                                                        t0: float) -> None:
+    """10^5 DoStep(t, Ts) at t += Ts: every step accepted, every sample run once, the last
+    one at the FMU's own instant t0 + k Ts (not at the importer's drifted t)."""
+    n, ts, a = 100_000, 1e-3, 0.999
+    s = filter_slave
+    s.initialize(t0, a=a, Ts=ts)
+    s.set(u=1.0)
+    points = accumulated_points(t0, ts, n)
+    assert abs(points[-1] - (t0 + n * ts)) > 4.0 * np.finfo(float).eps * points[-1]
+    step = raw_do_step(s)
+    for t in points[:-1]:
+        if step(t, ts):
+            pytest.fail(f"DoStep({t!r}) rejected: {s.messages[-1:]}")
+    assert s.get("n_samples") == n
+    assert s.get("t_last") == t0 + (n - 1) * ts            # exactly the grid instant
+    assert s.get("time") == points[-1]                     # the importer's time
+    assert s.get("y") == pytest.approx(float(closed_form(np.array(n - 1), a)), rel=1e-9)
+
+
+def test_cs_still_rejects_wrong_points(filter_slave: Instance) -> None:
+    """After 10^5 accumulated steps a point half a period off, a skipped and a repeated sample
+    are rejected (from t0 = 0 by the check against the FMU's time, with its message)."""
+    ts = 1e-3
+    s = filter_slave
+    s.initialize(0.0, Ts=ts)
+    step = raw_do_step(s)
+    points = accumulated_points(0.0, ts, 100_000)
+    for t in points[:-1]:
+        assert step(t, ts) == 0
+    t = points[-1]
+    for wrong in (t + 0.5 * ts, t + ts, t - ts):
+        assert step(wrong, ts) != 0
+        assert "does not match the time" in s.messages[-1]
+    assert step(t, ts) == 0 and s.get("n_samples") == 100_001   # still usable
+
+
+def test_cs_sample_instant_check_rejects_wrong_points_late_in_time(
+        filter_fmus: dict[str, str]) -> None:
+    """From t0 = 2e6 s the FMU's time check admits 1e-9 |t| = 2 ms, so a point half a period
+    off, a skipped and a repeated sample reach the sample-instant check, which rejects them
+    with its message, after 10^4 accumulated steps as right after the start."""
+    ts, t0 = 1e-3, 2e6
+    for version, path in filter_fmus.items():
+        s = Instance(path, version, "CS")
+        try:
+            s.initialize(t0, Ts=ts)
+            step = raw_do_step(s)
+            points = accumulated_points(t0, ts, 10_000)
+            for t in points[:-1]:
+                assert step(t, ts) == 0, s.messages[-1:]
+            t = points[-1]
+            for wrong in (t + 0.5 * ts, t + ts, t - ts, t + 0.3 * ts):
+                assert step(wrong, ts) != 0
+                assert "is not the next sample instant" in s.messages[-1], s.messages[-1]
+            assert step(t, ts) == 0 and s.get("n_samples") == 10_001
+        finally:
+            s.close()
+
+
+def test_cs_fmpy_simulate_late_in_time(filter_fmus: dict[str, str]) -> None:
+    """FMPy forms h = t0 + (j + 1) dt - t_j: at t = 10^4 s that h is off Ts by 2e-9 Ts, which
+    the former relative tolerance 1e-9 of the multiple check rejected."""
+    a, t0 = 0.9, 1e4
+    for path in filter_fmus.values():
+        res = simulate_fmu(path, fmi_type="CoSimulation", start_time=t0, stop_time=t0 + 0.2,
+                           step_size=1e-3, output_interval=1e-3, start_values={"a": a},
+                           input=np.array([(0.0, 1.0)], dtype=[("time", float), ("u", float)]))
+        assert len(res) == 201
+        k = np.arange(len(res) - 1)
+        np.testing.assert_allclose(res["y"][1:], closed_form(k, a), rtol=1e-13)
+
+
+def test_me_event_updates_at_accumulated_times(filter_fmus: dict[str, str]) -> None:
+    """A fixed-step Model Exchange importer that makes an event iteration at every t += Ts
+    (not at the announced nextEventTime exactly) gets each sample at its own step, and the
+    announced instants stay on the FMU's grid."""
+    n, ts = 100_000, 1e-3
+    points = accumulated_points(0.0, ts, n)
+    for version, path in filter_fmus.items():
+        s = Instance(path, version, "ME")
+        try:
+            s.initialize(0.0, Ts=ts)      # the initial event update runs sample 0
+            event = raw_time_event(s)
+            for k, t in enumerate(points[1:], start=1):
+                status, t_next = event(t)
+                assert status == 0, s.messages[-1:]
+                if k % 1000 == 0:
+                    assert s.get("n_samples") == k + 1, (version, k, t)
+                    assert t_next == (k + 1) * ts, (version, k)
+        finally:
+            s.close()
+
+
 def test_fmu_state_holds_the_model_memory(filter_slave: Instance) -> None:
     s = filter_slave
     s.initialize(0.0, a=0.5)
@@ -387,6 +493,33 @@ def test_controller_rejects_bad_steps_nan_and_out_of_range(version: str) -> None
             s.step(0.0, 1e-3)                   # half a sample period
         s.step(0.0, 4e-3)
         assert s.get("time") == pytest.approx(4e-3)
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("version", ["2", "3"])
+def test_controller_accepts_a_million_accumulated_steps(version: str) -> None:
+    """10^6 DoStep(t, Ts) with t += Ts in double (t reaches 1000 s at Ts = 1 ms, 1.7e-8 s off
+    the grid; the former tolerance failed at step 11,636), then a point half a period off and
+    a skipped sample are still rejected."""
+    n = 1_000_000
+    s = Instance("GsLqrConstant", version, "CS")
+    try:
+        s.initialize(0.0)
+        ts = s.get("Ts")
+        step = raw_do_step(s)
+        t, k = 0.0, 0
+        while k < n:
+            if step(t, ts):
+                break
+            t += ts
+            k += 1
+        assert k == n, s.messages[-1:]
+        assert abs(t - n * ts) > 1e-9   # the importer's clock did drift off the grid
+        assert s.get("time") == t
+        for wrong in (t + 0.5 * ts, t + ts):
+            assert step(wrong, ts) != 0
+        assert step(t, ts) == 0
     finally:
         s.close()
 

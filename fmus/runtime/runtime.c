@@ -56,15 +56,20 @@
  *     controller): model_sample() runs at every instant t_k = t0 + k Ts, t0
  *     the time when initialization mode was left, Ts the value of the fixed
  *     parameter the manifest names.  Co-Simulation: DoStep(t, h) accepts only
- *     h = n Ts, n >= 1 an integer (relative tolerance 1e-9; other steps are an
- *     error naming Ts and h; h = 0 is accepted and runs no sample) and runs
- *     the samples at t, t + Ts, ..., t + (n - 1) Ts with the inputs set before
+ *     h = n Ts, n >= 1 an integer (relative tolerance 1e-9 plus the rounding
+ *     of t; other steps are an error naming Ts and h; h = 0 is accepted and
+ *     runs no sample), and only t = t_k, the next sample instant, within a
+ *     tolerance that grows with k as the rounding of an importer's t += h
+ *     does (sample_tol, at most Ts / 4; other t are an error naming t_k).
+ *     It runs the samples at t_k, t_k + Ts, ..., t_k + (n - 1) Ts (the FMU's
+ *     own grid) with the inputs set before
  *     the call; the outputs after DoStep are those of the last sample (held
  *     until the next one), so a master that sets the inputs at t and calls
  *     DoStep(t, Ts) gets the outputs the firmware writes at t.  A model with
  *     continuous states too is integrated between the samples.  Model
  *     Exchange: every event update (NewDiscreteStates/UpdateDiscreteStates)
- *     at a time t >= t_k runs the sample (once) before model_event_update(),
+ *     at a time t >= t_k (same tolerance) runs the sample (once) before
+ *     model_event_update(),
  *     and t_(k+1) is announced as nextEventTime (also after the initial event
  *     update at t0, which runs the sample k = 0).
  *   - Model memory: ModelData.opaque, model_info.opaque_size bytes per
@@ -768,10 +773,43 @@ static double sample_instant(const RtInstance *I, int64_t k)
     return I->sample_t0 + (double)k * sample_period(I);
 }
 
-/* tolerance for "t is the sample instant t_k" */
+/* Tolerance for "the importer's time t is the sample instant t_k" (k = I->sample_k).
+ *
+ * Importers commonly accumulate their communication points, t_(j+1) = t_j + h in double.  Each
+ * addition rounds by at most u |t_j| (u = DBL_EPSILON / 2, the unit roundoff), and the roundings
+ * do not cancel: inside one binade of t every addition of the same h rounds the same way.  After
+ * N additions from t0 = 0 the error is at most u h (1 + 2 + ... + N) ~ N u |t| / 2
+ * = N eps |t| / 4 (eps = DBL_EPSILON), i.e. it grows like N^2 eps Ts.  Measured (h = 1 ms,
+ * 2 ms, 0.5 ms, 0.1 ms, 1/3 ms, 0.7 ms, 10 ms): at most 0.14 N eps |t|; after 10^6 steps
+ * 1.7e-5 Ts, after 10^7 steps 1.6e-3 Ts (h = 1 ms: 1.7e-8 s and 1.6e-6 s).  The former
+ * tolerance 1e-9 Ts + 4 eps |t| is exceeded after 11,636 steps at 1 ms; a fixed 1e-6 Ts would
+ * be exceeded after 2.1e5 to 3.7e5 steps (same step sizes), so no fixed fraction of Ts that
+ * is small at the start is safe for 10^6 .. 10^7 steps.
+ *
+ * A Co-Simulation importer reaches t_k with at most k additions (each DoStep covers at least one
+ * sample), so N = k bounds the additions, and |t_j| <= max(|t0|, |t|) bounds every partial sum
+ * (also for t0 != 0, where the bound is N u max(|t0|, |t|)).  The tolerance is that bound with
+ * N = k, taken with eps instead of u / 2 (a factor 4 over the worst case; the measured errors
+ * above stay below 0.12 of it, below 0.28 from t0 = 2e6 s),
+ * plus 4 eps |t| for the FMU's own rounding of t0 + k Ts and the former floor 1e-9 Ts (which
+ * alone decides near t = 0):
+ *
+ *     tol = 1e-9 Ts + (k + 4) eps max(|t0|, |t|),   at most Ts / 4.
+ *
+ * At 1 kHz from t0 = 0 that is 1.2e-12 s after 10^3 samples, 2.2e-7 s = 2.2e-4 Ts after 10^6
+ * and 2.2e-5 s = 2.2e-2 Ts after 10^7.  It stays tight while few steps have been taken, and the
+ * cap Ts / 4 (reached after about 3.4e7 samples) keeps every real timing error rejected at any
+ * k: a skipped or repeated sample (|t - t_k| = Ts) and a point half-way between instants. The
+ * sample instants themselves are always the FMU's own grid t0 + k Ts (sample_instant), never
+ * the importer's t, so the FMU does not drift with the importer's rounding.  Model Exchange
+ * uses the same tolerance for the event updates (an importer that steps with h >= Ts / 4
+ * without hitting nextEventTime exactly stays inside it). */
 static double sample_tol(const RtInstance *I, double t)
 {
-    return 1e-9 * sample_period(I) + 4.0 * DBL_EPSILON * fabs(t);
+    const double ts = sample_period(I);
+    const double tol = 1e-9 * ts + ((double)I->sample_k + 4.0) * DBL_EPSILON *
+                                       fmax(fabs(I->sample_t0), fabs(t));
+    return fmin(tol, 0.25 * ts);
 }
 
 /* the sample step at the current time (model evaluated afterwards) */
@@ -1128,14 +1166,19 @@ static RtStatus integrate(RtInstance *I, const char *fn, double t, double tend)
     return RT_OK;
 }
 
-/* Error unless h (> 0) is an integer multiple n of Ts and t the next sample instant. */
+/* Error unless h (> 0) is an integer multiple n of Ts and t the next sample instant (within
+   sample_tol).  The multiple is checked to a relative 1e-9 plus 2 eps max(|t|, |t + h|): an
+   importer that forms h as the difference of two rounded points (FMPy: h = t0 + (j + 1) dt - t_j)
+   passes an h off by the roundings of both points, up to eps |t| (at t = 10^4 s that is
+   2.2e-12 s, 2.2e-9 of a 1 ms period, which the relative 1e-9 alone rejected). */
 static RtStatus check_sampled_step(RtInstance *I, const char *fn, double t, double h,
                                    int64_t *n)
 {
     const double ts = sample_period(I), n_real = floor(h / ts + 0.5);
     const double tk = sample_instant(I, I->sample_k);
+    const double h_tol = 1e-9 * h + 2.0 * DBL_EPSILON * fmax(fabs(t), fabs(t + h));
     const char *name = real_name(MI->idx_sample_period);
-    if (!(n_real >= 1.0) || fabs(h - n_real * ts) > 1e-9 * h)
+    if (!(n_real >= 1.0) || fabs(h - n_real * ts) > h_tol)
         return fail(I, "%s: communication step %.17g s is not an integer multiple of the sample "
                        "period %s = %.17g s (h/%s = %.12g)",
                     fn, h, name, ts, name, h / ts);
@@ -1148,19 +1191,23 @@ static RtStatus check_sampled_step(RtInstance *I, const char *fn, double t, doub
 }
 
 /* DoStep of a sampled model: h = n Ts; the samples at t, t + Ts, ..., t + (n - 1) Ts,
-   continuous states (if any) integrated between them. */
+   continuous states (if any) integrated between them.  Every sample runs at the FMU's own
+   instant t_k = t0 + k Ts (model.h: m->time = t_k), also the first one, whose t matched t_k
+   only within sample_tol: the model sees the exact grid, whatever the importer's rounding. The
+   integration starts from the importer's t and ends at its t + h. */
 static RtStatus sampled_step(RtInstance *I, const char *fn, double t, double tend, int64_t n)
 {
-    double tk = t;
+    double tstart = t;
     int64_t j;
     for (j = 0; j < n; j++) {
         double tnext = j + 1 == n ? tend : sample_instant(I, I->sample_k + 1);
-        I->m.time = j == 0 ? t : tk;
+        I->m.time = sample_instant(I, I->sample_k);
         run_sample(I);
         if (MI->n_states > 0 || MI->n_event_indicators > 0) {
-            if (integrate(I, fn, I->m.time, tnext)) return RT_ERROR;
+            I->m.time = tstart;
+            if (integrate(I, fn, tstart, tnext)) return RT_ERROR;
         }
-        tk = tnext;
+        tstart = tnext;
     }
     I->m.time = tend;
     I->dirty = true; /* time moved: outputs computed from time are re-evaluated on demand */
