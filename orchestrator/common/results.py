@@ -8,6 +8,7 @@ reader never sees a half-written result passed off as complete.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -49,6 +50,31 @@ def tool_versions() -> dict[str, str]:
     }
 
 
+def source_revision(root: Path | None = None) -> dict[str, Any]:
+    """The git revision of the tool's source tree ``root`` (default: this repository,
+    orchestrator.common.paths.REPO_ROOT): ``{"commit": <git rev-parse HEAD>, "dirty": true
+    when tracked files differ from that commit}``; ``{"commit": "unknown", "dirty": None}``
+    when ``root`` is not the top of a git checkout (an unpacked copy, git not installed)."""
+    import subprocess
+
+    from orchestrator.common.paths import REPO_ROOT
+
+    root = Path(root or REPO_ROOT)
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                              check=True, timeout=20).stdout.strip()
+
+    try:
+        if Path(git("rev-parse", "--show-toplevel")).resolve() != root.resolve():
+            return {"commit": "unknown", "dirty": None}
+        commit = git("rev-parse", "HEAD")
+        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": "unknown", "dirty": None}
+    return {"commit": commit, "dirty": dirty}
+
+
 def _atomic_write(path: Path, write: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -66,14 +92,110 @@ def table_from_result(result: np.ndarray) -> pa.Table:
     return pa.table({name: np.asarray(result[name]) for name in result.dtype.names})
 
 
+# Arrow type of an FMI variable type whose values the master carries as doubles
+_ARROW_TYPES: dict[str, pa.DataType] = {
+    "Integer": pa.int32(), "Int8": pa.int8(), "Int16": pa.int16(), "Int32": pa.int32(),
+    "Int64": pa.int64(), "UInt8": pa.uint8(), "UInt16": pa.uint16(), "UInt32": pa.uint32(),
+    "UInt64": pa.uint64(), "Boolean": pa.bool_()}
+
+
+@functools.lru_cache(maxsize=64)
+def _variables(path: str, checksum: str | None) -> dict[str, tuple[str, dict[bytes, bytes]]]:
+    """{variable name: (FMI type, field metadata)} of the FMU at ``path`` (``checksum``: the
+    cache key besides the path)."""
+    from fmpy import read_model_description
+
+    md = read_model_description(path, validate=False)
+    out = {}
+    for v in md.modelVariables:
+        kind = v.type
+        if kind == "Enumeration":      # FMI 2.0: an Integer, FMI 3.0: an Int64
+            kind = "Int64" if md.fmiVersion.startswith("3") else "Integer"
+        declared = v.declaredType
+        unit = v.unit or (declared.unit if declared is not None else None)
+        meta = {"unit": unit, "declaredType": declared.name if declared is not None else None,
+                "type": v.type, "causality": v.causality, "variability": v.variability,
+                "variable": v.name, "description": v.description}
+        out[v.name] = (kind, {k.encode(): str(x).encode() for k, x in meta.items() if x})
+    return out
+
+
+def annotate_columns(table: pa.Table, config: Mapping[str, Any]) -> pa.Table:
+    """``table`` with field metadata from the FMUs of its run configuration and the columns of
+    Integer and Boolean variables typed (the master carries every value as a double).
+
+    A column ``INSTANCE.VARIABLE`` (``config["fmus"][INSTANCE]["path"]``; a bare ``VARIABLE``
+    when the configuration has one FMU, as ``exo simulate MODEL.fmu`` writes) gets the field
+    metadata (bytes keys and values, a key only when the model description has a value):
+    ``unit`` (the variable's unit, else its declaredType's), ``declaredType``, ``type`` (the
+    FMI type: Real, Float64, Integer, Int32, Boolean, Enumeration, ...), ``causality``,
+    ``variability``, ``variable``, ``description`` and ``fmu`` (the instance); ``time`` gets
+    ``unit = s``.  Integer types become the Arrow integer of their width (FMI 2.0 Integer:
+    int32; Enumeration: int32 in FMI 2.0, int64 in FMI 3.0), Boolean becomes bool, when every
+    value is an integer in range (else the column stays float64 and only the metadata says
+    the type).  The schema metadata is kept; an FMU whose model description cannot be read
+    leaves its columns as they are (the results are written regardless) and is named with the
+    reason in the schema metadata ``exo.unannotated`` (JSON: {instance: reason})."""
+    fmus = config.get("fmus") if isinstance(config, Mapping) else None
+    variables: dict[str, dict[str, tuple[str, dict[bytes, bytes]]]] = {}
+    unreadable: dict[str, str] = {}
+    for inst, fmu in (fmus or {}).items():
+        try:
+            variables[str(inst)] = _variables(str(fmu["path"]), fmu.get("sha256"))
+        except Exception as exc:  # noqa: BLE001 - metadata is an addition, never a reason to fail
+            unreadable[str(inst)] = f"{type(exc).__name__}: {exc}"
+    only = next(iter(variables.values())) if len(variables) == 1 else {}
+    only_name = next(iter(variables)) if len(variables) == 1 else ""
+    fields, arrays = [], []
+    for field, column in zip(table.schema, table.columns, strict=True):
+        meta: dict[bytes, bytes] = {}
+        kind = None
+        inst, _, var = field.name.partition(".")
+        if field.name == "time":            # the master's time grid (also where an FMU has
+            meta = {b"unit": b"s"}          # an independent variable "time")
+        elif var in variables.get(inst, {}):
+            kind, meta = variables[inst][var]
+            meta = {**meta, b"fmu": inst.encode()}
+        elif field.name in only:
+            kind, meta = only[field.name]
+            meta = {**meta, b"fmu": only_name.encode()}
+        target = _ARROW_TYPES.get(kind or "")
+        if target is not None and pa.types.is_floating(field.type):
+            column = _as_type(column, target)
+        fields.append(pa.field(field.name, column.type, field.nullable,
+                               {**(field.metadata or {}), **meta} or None))
+        arrays.append(column)
+    schema_meta = dict(table.schema.metadata or {})
+    if unreadable:
+        schema_meta[b"exo.unannotated"] = json.dumps(unreadable, sort_keys=True).encode()
+    return pa.Table.from_arrays(arrays, schema=pa.schema(fields, schema_meta or None))
+
+
+def _as_type(column: pa.ChunkedArray, target: pa.DataType) -> pa.ChunkedArray:
+    """``column`` (doubles) as ``target`` when that is exact, else unchanged."""
+    values = column.to_numpy()
+    if not np.all(np.isfinite(values)) or not np.all(values == np.round(values)):
+        return column
+    if pa.types.is_boolean(target):
+        return pa.chunked_array([values != 0.0]) if np.all((values == 0) | (values == 1)) \
+            else column
+    info = np.iinfo(target.to_pandas_dtype())
+    if len(values) and (values.min() < info.min or values.max() > info.max):
+        return column
+    return pa.chunked_array([values.astype(target.to_pandas_dtype())], type=target)
+
+
 def write_timeseries(out_dir: Path, name: str, table: pa.Table,
-                     config: Mapping[str, Any]) -> tuple[Path, Path]:
-    """Write ``<name>.parquet`` (configuration in the schema metadata) and ``<name>.csv``."""
+                     config: Mapping[str, Any], *, annotate: bool = True) -> tuple[Path, Path]:
+    """Write ``<name>.parquet`` (configuration in the schema metadata; with ``annotate``, the
+    columns' units and types from the FMUs' model descriptions, :func:`annotate_columns`) and
+    ``<name>.csv`` (the columns as given)."""
     meta = {b"exo.config": json.dumps(config, sort_keys=True, default=str).encode()}
     table = table.replace_schema_metadata(meta)
     parquet = out_dir / f"{name}.parquet"
     csv = out_dir / f"{name}.csv"
-    _atomic_write(parquet, lambda p: pq.write_table(table, p))
+    typed = annotate_columns(table, config) if annotate else table
+    _atomic_write(parquet, lambda p: pq.write_table(typed, p))
     _atomic_write(csv, lambda p: pacsv.write_csv(table, p))
     return parquet, csv
 
