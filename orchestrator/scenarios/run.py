@@ -7,11 +7,13 @@ import json
 import math
 import time
 from collections.abc import Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from orchestrator import __version__
 from orchestrator.common.paths import BUILD_DIR
 from orchestrator.cosim.system import apply_overrides, build_system
 from orchestrator.scenarios.definition import Scenario, ScenarioError, evaluate, load_scenario
@@ -25,7 +27,7 @@ def run_scenario(scenario: Scenario | str, out: Path | None = None,
     and plots into ``out`` (default ``build/scenarios/<name>``); return the metrics document."""
     import pyarrow as pa
 
-    from orchestrator.common.results import _atomic_write, write_timeseries
+    from orchestrator.common.results import _atomic_write, source_revision, write_timeseries
     from orchestrator.cosim.master import run_config, simulate
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, overrides)
@@ -88,13 +90,20 @@ def run_scenario(scenario: Scenario | str, out: Path | None = None,
                        "description": sc.description, "note": sc.note, "rows": rows,
                        "figures": figures, "runs": [r for r, _ in sc.runs]},
         "config": {"scenario": sc.name, "file": str(sc.path) if sc.path else None,
-                   "overrides": sc.overrides, "runs": configs},
+                   "overrides": sc.overrides, "runs": configs,
+                   "provenance": {"date": _now(), "exo": __version__,
+                                  "git": source_revision()}},
     }
     text = json.dumps(_finite_or_null(doc), indent=2, sort_keys=True, default=_json_default,
                       allow_nan=False) + "\n"
     _atomic_write(out / "metrics.json", lambda p: p.write_text(text))
     doc["out"] = str(out)
     return doc
+
+
+def _now() -> str:
+    """The current time, UTC, ISO 8601 to the second."""
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 def _finite_or_null(obj: Any) -> Any:
