@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from orchestrator import __version__
 from orchestrator.common.errors import ExoError, UsageError, explain
@@ -102,15 +104,39 @@ def _scenario_run(args: argparse.Namespace) -> int:
             parts.append(f"{r['key']}={ours}{seed}{verdict}")
         print(f"{name}: " + "; ".join(parts))
     print(f"exo scenario: results in {root.resolve()}")
+    if args.strict and _strict_failures("scenario run", docs.items()):
+        return 1
     return 1 if failed else 0
 
 
+def _strict_failures(command: str, docs: Iterable[tuple[str, dict[str, Any] | None]]) -> int:
+    """``--strict``: print every requirement that failed (a metric's verdict FAIL) and every
+    scenario that did not run on stderr; their number (0: all met)."""
+    from orchestrator.scenarios.report import requirement_failures
+
+    lines = []
+    for name, doc in docs:
+        if doc is None or "error" in doc:
+            lines.append(f"{name}: did not run, its requirements are not verified")
+        else:
+            lines += requirement_failures(name, doc)
+    for line in lines:
+        print(f"exo {command}: --strict: {line}", file=sys.stderr)
+    if lines:
+        print(f"exo {command}: --strict: {len(lines)} failure{'' if len(lines) == 1 else 's'}, "
+              "exit 1", file=sys.stderr)
+    return len(lines)
+
+
 def _report(args: argparse.Namespace) -> int:
-    from orchestrator.scenarios.report import write_report
+    from orchestrator.scenarios.report import collect, write_report
 
     results = Path(args.results)
     path = write_report(results, Path(args.out) if args.out else None)
     print(f"exo report: {path.resolve()}")
+    if args.strict and _strict_failures(
+            "report", [(name, doc) for name, _, doc, _ in collect(results)]):
+        return 1
     return 0
 
 
@@ -467,11 +493,18 @@ def make_parser() -> argparse.ArgumentParser:
                           "build/scenarios/<name>; with several scenarios, their parent)")
     scen_run.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                           help="override FMU.PARAMETER=VALUE or system.KEY=VALUE (repeatable)")
+    scen_run.add_argument("--strict", action="store_true",
+                          help="exit 1 when a requirement fails (a metric's verdict FAIL) or a "
+                          "scenario does not run, naming each on stderr (for CI)")
     scen_run.set_defaults(func=_scenario_run)
     rep = sub.add_parser("report", help="HTML report of the scenario results")
     rep.add_argument("--results", default=str(BUILD_DIR / "scenarios"),
                      help="directory of the scenario results")
     rep.add_argument("--out", default=None, help="output directory (default: --results)")
+    rep.add_argument("--strict", action="store_true",
+                     help="exit 1 (after writing the report) when a requirement of the results "
+                     "fails (a metric's verdict FAIL) or a scenario did not run, naming each "
+                     "on stderr (for CI)")
     rep.set_defaults(func=_report)
 
     demo = sub.add_parser("demo", help="run the default demo")
