@@ -217,7 +217,8 @@ def test_declared_types_and_integers_of_an_outside_fmu(tmp_path: Path, version: 
     table = pq.read_table(tmp_path / "stair" / "Stair.parquet")
     assert table.schema.field("counter").type == pa.int32()
     assert meta(table.schema.field("counter"))["type"] == md_variables(stair)["counter"]["type"]
-    assert table.column("counter").to_pylist()[-1] == 9     # counts the seconds up to 10 s
+    # counts from 1 each second; at t = 9 it reaches 10 and asks to terminate (the run ends)
+    assert table.column("counter").to_pylist()[-1] == 10
 
 
 # ---- --strict ----------------------------------------------------------------------------------
