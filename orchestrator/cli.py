@@ -343,6 +343,9 @@ def _telemetry_record(args: argparse.Namespace) -> int:
                                control_hz=args.rate, commands=commands)
     for key in sorted(metrics):
         print(f"  {key:30s} {metrics[key]: .6g}")
+    bad = {k: int(metrics.get(f"frames_{k}", 0)) for k in ("bad_crc", "bad_length", "unknown_type")}
+    print(f"exo telemetry: skipped {sum(bad.values())} malformed frame(s): {bad['bad_crc']} bad "
+          f"CRC, {bad['bad_length']} bad length, {bad['unknown_type']} unknown type")
     print(f"exo telemetry: time series and metrics.json in {out.resolve()}")
     return 0
 

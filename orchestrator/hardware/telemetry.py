@@ -307,9 +307,22 @@ class Recording:
     acks: list[tuple[int, int, str]] = field(default_factory=list)
     rejected: int = 0
     lost: int = 0
+    bad_length: int = 0
+    unknown_type: int = 0
     _last_seq: int | None = None
 
     def add(self, payload: bytes, proto: Protocol) -> None:
+        """Take one good frame (valid COBS and CRC).  A frame of a known type with the wrong
+        length, or of an unknown type, is counted (``bad_length``, ``unknown_type``) and
+        skipped: one malformed frame never ends a recording."""
+        try:
+            self._add(payload, proto)
+        except ProtocolError:
+            self.bad_length += 1
+
+    def _add(self, payload: bytes, proto: Protocol) -> None:
+        if not payload:
+            raise ProtocolError("empty payload")
         kind = payload[0]
         if kind == proto.const("FRAME_TELEMETRY"):
             rec = decode_telemetry(payload, proto)
@@ -322,6 +335,14 @@ class Recording:
             self.acks.append(decode_ack(payload, proto))
         elif kind == proto.const("FRAME_BOOT"):
             self.boot = decode_boot(payload, proto)
+        else:
+            self.unknown_type += 1
+
+    def malformed(self) -> dict[str, int]:
+        """Malformed frames skipped, by kind (``bad_crc`` includes bad COBS and over-long
+        frames: everything the frame layer drops)."""
+        return {"bad_crc": self.rejected, "bad_length": self.bad_length,
+                "unknown_type": self.unknown_type}
 
     def table(self, control_hz: float) -> Any:
         import numpy as np
@@ -386,12 +407,15 @@ def record(port: str, out: Path, duration: float, baud: int = 921600,
               "duration_s": duration, "protocol_version": proto.defines.get("PROTOCOL_VERSION"),
               "protocol_header_sha256": proto.header_sha256, "boot": rec.boot,
               "commands": [[n, list(a)] for n, a in commands], "acks": rec.acks,
-              "tools": results.tool_versions()}
+              "malformed_frames": rec.malformed(), "tools": results.tool_versions()}
     out.mkdir(parents=True, exist_ok=True)
     results.write_timeseries(out, "telemetry", table, config)
     cycles = table.column("cycles").to_pylist()
     metrics = {"frames": float(len(rec.records)), "frames_lost": float(rec.lost),
-               "frames_rejected": float(rec.rejected),
+               "frames_rejected": float(sum(rec.malformed().values())),
+               "frames_bad_crc": float(rec.rejected),
+               "frames_bad_length": float(rec.bad_length),
+               "frames_unknown_type": float(rec.unknown_type),
                "cycles_max": float(max(cycles)),
                "cpu_share_measured_max": float(max(cycles)) * hz / 84e6,
                "faults_latched_final": float(rec.records[-1]["latched"])}
