@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
+from orchestrator.common.paths import REPO_ROOT
 from orchestrator.hardware import telemetry as tm
 
 
@@ -81,3 +84,78 @@ def test_telemetry_record_cli_reports_the_malformed_counts(tmp_path, monkeypatch
     assert rc == 0
     assert ("skipped 1 malformed frame(s): 0 bad CRC, 1 bad length, 0 unknown type"
             in out), out
+
+
+# ---- output paths -------------------------------------------------------------------------
+
+PLANT_ARM = REPO_ROOT / "examples" / "systems" / "plant_arm.toml"
+
+
+def _exo(capsys, *argv):
+    from orchestrator import cli
+
+    rc = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_a_system_name_with_a_directory_is_refused_at_load(tmp_path, capsys):
+    out = tmp_path / "a" / "out"
+    rc, _, err = _exo(capsys, "simulate", PLANT_ARM, "--out", out, "--set",
+                      "system.stop=0.01", "--set", "system.name=../../escaped")
+    assert rc == 1
+    assert ("system: 'name' must be a plain file name (it names the result files in the "
+            "output folder; no '/', '\\', NUL, not '.' or '..'), got '../../escaped'") in err
+    assert "Traceback" not in err
+    assert not list(tmp_path.rglob("escaped*"))
+
+
+def test_the_result_writer_refuses_a_name_outside_the_folder(tmp_path):
+    import pyarrow as pa
+
+    from orchestrator.common import results
+
+    out = tmp_path / "out"
+    with pytest.raises(results.OutputPathError) as e:
+        results.write_timeseries(out, "../escaped", pa.table({"time": [0.0]}), {})
+    assert str(e.value) == (f"{out}: refusing to write '../escaped.parquet' there: a result "
+                            "file name must not contain '/', '\\' or NUL, nor be '.' or '..'")
+    assert not list(tmp_path.rglob("escaped*"))
+
+
+def test_an_absolute_plot_file_is_refused_at_load_and_by_the_writer(tmp_path, monkeypatch):
+    from orchestrator.common import results
+    from orchestrator.scenarios import plots
+    from orchestrator.scenarios.definition import check_plot
+
+    target = tmp_path / "elsewhere.png"
+    problems = check_plot({"file": str(target), "panels": [{"y": ["time"]}]}, "plots[0]", [])
+    assert problems == [(f"plots[0]: 'file' must be a .png file name (no directory), "
+                        f"got {str(target)!r}")]
+
+    class _Fig:
+        def savefig(self, path, dpi):
+            open(path, "wb").close()
+
+    monkeypatch.setattr(plots, "scenario_figures", lambda *a, **k: [(str(target), _Fig())])
+    monkeypatch.setattr(plots, "_pyplot", lambda: type("P", (), {"close": staticmethod(
+        lambda fig: None)}))
+    out = tmp_path / "out"
+    out.mkdir()
+    with pytest.raises(results.OutputPathError, match="refusing to write"):
+        plots.plot_scenario(None, {}, out)
+    assert not target.exists()
+
+
+def test_a_scenario_name_with_a_directory_is_refused(tmp_path):
+    from orchestrator.scenarios.definition import ScenarioError, load_scenario
+
+    lib = REPO_ROOT / "orchestrator" / "scenarios" / "library" / "thesis.assistive.toml"
+    text = lib.read_text().replace('name = "thesis.assistive"', 'name = "../../escaped"', 1)
+    assert '"../../escaped"' in text
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(str(path))
+    assert ("scenario: 'name' must be a plain file name (it names the results folder; no '/', "
+            "'\\', NUL, not '.' or '..'), got '../../escaped'") in str(e.value)

@@ -20,3 +20,13 @@ def fmu_path(model: str, fmi_version: str = "2") -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist; build it with `exo build fmus`")
     return path
+
+
+FILE_NAME_RULE = "no '/', '\\', NUL, not '.' or '..'"
+
+
+def plain_file_name(name: object) -> bool:
+    """``name`` is one plain file name: joined to a folder, it names a file in that folder
+    (no directory separator, no NUL, not ``.`` or ``..``)."""
+    return (isinstance(name, str) and name not in ("", ".", "..")
+            and not any(c in name for c in ("/", "\\", "\0")))

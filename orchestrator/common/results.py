@@ -23,6 +23,22 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from orchestrator.common.errors import ExoError
+from orchestrator.common.paths import plain_file_name
+
+
+class OutputPathError(ExoError, ValueError):
+    """A file the tool would write outside the output folder the user named."""
+
+
+def output_file(out_dir: Path, file_name: str) -> Path:
+    """``out_dir / file_name``, refused (:class:`OutputPathError`) unless it is a file inside
+    ``out_dir``: the writers' second line of defence behind the checks at load."""
+    if not plain_file_name(file_name):
+        raise OutputPathError(f"{out_dir}: refusing to write {file_name!r} there: a result "
+                              "file name must not contain '/', '\\' or NUL, nor be '.' or '..'")
+    return Path(out_dir) / file_name
+
 
 def sha256_file(path: Path) -> str:
     h = hashlib.sha256()
@@ -76,8 +92,8 @@ def write_timeseries(out_dir: Path, name: str, table: pa.Table,
     if run is not None:
         meta[b"exo.run"] = json.dumps(run, sort_keys=True, default=str).encode()
     table = table.replace_schema_metadata(meta)
-    parquet = out_dir / f"{name}.parquet"
-    csv = out_dir / f"{name}.csv"
+    parquet = output_file(out_dir, f"{name}.parquet")
+    csv = output_file(out_dir, f"{name}.csv")
     _atomic_write(parquet, lambda p: pq.write_table(table, p))
     _atomic_write(csv, lambda p: pacsv.write_csv(table, p))
     return parquet, csv
@@ -110,7 +126,7 @@ def write_metrics(out_dir: Path, metrics: Mapping[str, float],
     for key, value in (status or {}).items():
         if key not in doc:
             doc[key] = None if isinstance(value, float) and not math.isfinite(value) else value
-    path = out_dir / "metrics.json"
+    path = output_file(out_dir, "metrics.json")
     text = json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n"
     _atomic_write(path, lambda p: p.write_text(text))
     return path

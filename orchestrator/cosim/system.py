@@ -104,7 +104,7 @@ from fmpy import read_model_description
 
 from orchestrator.common import memory
 from orchestrator.common.errors import ExoError, not_utf8
-from orchestrator.common.paths import FMU_DIR
+from orchestrator.common.paths import FILE_NAME_RULE, FMU_DIR, plain_file_name
 from orchestrator.cosim.signals import (
     NoiseSpec,
     SignalError,
@@ -570,8 +570,12 @@ def build_system(raw: Mapping[str, Any], source: Path | None = None) -> System:
     events = _read_events(raw, fmus, run, problems)
     _check_result_size(run, record, problems)
     sysd = dict(raw.get("system", {}))
+    name = sysd.get("name", source.stem if source else "system")
+    if not plain_file_name(name):
+        problems.append("system: 'name' must be a plain file name (it names the result files "
+                        f"in the output folder; {FILE_NAME_RULE}), got {name!r}")
     system = System(
-        name=str(sysd.get("name", source.stem if source else "system")),
+        name=str(name),
         description=str(sysd.get("description", "")), source=source, start=run.start,
         stop=run.stop, output_interval=run.output_interval, signal_step=run.signal_step,
         seed=run.seed, rtol=run.rtol, atol=run.atol, max_step=run.max_step, fmus=fmus,

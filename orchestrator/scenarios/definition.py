@@ -120,6 +120,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator.common.errors import ExoError, not_utf8
+from orchestrator.common.paths import FILE_NAME_RULE, plain_file_name
 from orchestrator.cosim.system import SystemDescriptionError, apply_overrides, build_system
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "library"
@@ -379,6 +380,10 @@ def _checked_header(raw: Mapping[str, Any], label: str, problems: list[str]) -> 
     for key in ("name", "title", "source"):
         if not isinstance(header.get(key), str) or not header.get(key):
             problems.append(f"scenario: '{key}' is required (a string)")
+    if isinstance(header.get("name"), str) and header["name"] \
+            and not plain_file_name(header["name"]):
+        problems.append("scenario: 'name' must be a plain file name (it names the results "
+                        f"folder; {FILE_NAME_RULE}), got {header['name']!r}")
     return header
 
 
@@ -659,8 +664,9 @@ def check_plot(spec: Any, where: str, metric_keys: Sequence[str] | Mapping[str, 
     problems = [f"{where}: unknown key {k!r} (allowed: {', '.join(sorted(PLOT_KEYS))})"
                 for k in sorted(set(spec) - PLOT_KEYS)]
     if not isinstance(spec.get("file"), str) or not spec["file"].endswith(".png") \
-            or "/" in spec["file"]:
-        problems.append(f"{where}: 'file' must be a .png file name (no directory)")
+            or not plain_file_name(spec["file"]):
+        problems.append(f"{where}: 'file' must be a .png file name (no directory), "
+                        f"got {spec.get('file')!r}")
     if "title" in spec and not isinstance(spec["title"], str):
         problems.append(f"{where}: 'title' must be a string")
     faults = spec.get("faults", [])

@@ -296,9 +296,15 @@ def plot_scenario(sc: Scenario, ns: Mapping[str, np.ndarray], out: Path,
                   signals: Mapping[str, Mapping[str, Any]] | None = None) -> list[Path]:
     """Write the scenario's figures into ``out``; ``values`` (our metrics) and ``signals``
     (the signal specs, for chirp instants) add ours and the chirp marks to the guides."""
+    from orchestrator.common.results import output_file
+
     paths = []
     for name, fig in scenario_figures(sc, ns, values, signals):
-        path = out / name
+        try:
+            path = output_file(out, name)
+        except BaseException:
+            _pyplot().close(fig)
+            raise
         fig.savefig(path, dpi=100)
         _pyplot().close(fig)
         paths.append(path)
