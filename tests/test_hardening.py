@@ -4,6 +4,7 @@ odd values are refused with their name, leftovers are cleaned, one run per outpu
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -159,3 +160,81 @@ def test_a_scenario_name_with_a_directory_is_refused(tmp_path):
         load_scenario(str(path))
     assert ("scenario: 'name' must be a plain file name (it names the results folder; no '/', "
             "'\\', NUL, not '.' or '..'), got '../../escaped'") in str(e.value)
+
+
+# ---- leftovers ----------------------------------------------------------------------------
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+SMALL_SWEEP = """
+[sweep]
+name = "quad"
+function = "tests.test_sweep:quadratic"
+timeseries = false
+[[axes]]
+param = "x"
+values = [0.0, 1.0]
+"""
+
+
+def test_a_resumed_sweep_removes_the_temporaries_of_dead_processes(tmp_path):
+    import subprocess
+    import sys
+
+    from orchestrator.sweeps import sweep as sw
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SMALL_SWEEP)
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+    (out / "timeseries").mkdir()
+    dead = _dead_pid()
+    stale = [out / f".results.{dead}.tmp", out / "timeseries" / f"abc.{dead}.tmp",
+             out / "runs" / f".abc.json.{dead}.tmp", out / f".metrics.json.{dead}-3.tmp"]
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        kept = out / f".results.{live.pid}.tmp"
+        for p in [*stale, kept]:
+            p.write_bytes(b"partial")
+        sw.run_sweep(spec, out, workers=1, progress=False)
+        assert [p for p in stale if p.exists()] == []
+        assert kept.exists()            # its writer is still running
+    finally:
+        live.kill()
+        live.wait()
+    assert (out / "results.parquet").is_file()
+
+
+def test_result_files_honour_the_umask(tmp_path):
+    import pyarrow as pa
+
+    from orchestrator.common import results
+
+    old = os.umask(0o022)
+    try:
+        parquet, csv = results.write_timeseries(tmp_path, "run", pa.table({"time": [0.0]}), {})
+        metrics = results.write_metrics(tmp_path, {"a": 1.0}, {})
+    finally:
+        os.umask(old)
+    for p in (parquet, csv, metrics):
+        assert oct(p.stat().st_mode & 0o777) == "0o644", p
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json", "run.csv",
+                                                           "run.parquet"]
+
+
+def test_a_sweep_name_with_a_directory_is_refused(tmp_path):
+    from orchestrator.sweeps import sweep as sw
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SMALL_SWEEP.replace('name = "quad"', 'name = "../up"'))
+    with pytest.raises(sw.SweepError) as e:
+        sw.load_sweep(spec)
+    assert str(e.value) == (f"{spec}: sweep 'name' must be a plain file name (it names the "
+                            "results folder; no '/', '\\', NUL, not '.' or '..'), got '../up'")

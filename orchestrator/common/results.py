@@ -9,11 +9,12 @@ reader never sees a half-written result passed off as complete.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
 import platform
-import tempfile
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -65,15 +66,60 @@ def tool_versions() -> dict[str, str]:
     }
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+_TMP_COUNTER = itertools.count()
+_TMP_PID = re.compile(r"\.(\d+)(?:-\d+)?\.tmp$")
+
+
+def temporary_name(path: Path) -> Path:
+    """The temporary a writer of ``path`` writes before renaming it into place:
+    ``.<name>.<pid>-<n>.tmp`` beside it (the pid lets :func:`clean_stale_temporaries` tell
+    the leftovers of a killed process from a write in progress)."""
+    return path.with_name(f".{path.name}.{os.getpid()}-{next(_TMP_COUNTER)}.tmp")
+
+
+def _pid_alive(pid: int) -> bool:
     try:
-        write(Path(tmp))
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def clean_stale_temporaries(folder: Path) -> list[Path]:
+    """Remove the temporaries (``*.<pid>.tmp``, ``*.<pid>-<n>.tmp``) in ``folder`` whose
+    writing process no longer runs (killed mid-write); those of running processes stay.
+    Returns the files removed."""
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return removed
+    for p in entries:
+        m = _TMP_PID.search(p.name)
+        if m and p.is_file() and not _pid_alive(int(m.group(1))):
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    """Write ``path`` through a temporary renamed into place; the file is created with the
+    mode of a normal file (0666 less the umask, not tempfile's 0600)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        tmp = temporary_name(path)
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:
+            continue
+    try:
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 

@@ -68,7 +68,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator.common.errors import ExoError, not_utf8
-from orchestrator.common.paths import BUILD_DIR
+from orchestrator.common.paths import BUILD_DIR, FILE_NAME_RULE, plain_file_name
 
 STATISTICS = ("final", "max_abs", "rms", "mean", "min", "max")
 
@@ -114,6 +114,9 @@ def load_sweep(path: str | Path) -> Sweep:
     s = raw.get("sweep")
     if not isinstance(s, dict) or "name" not in s:
         raise SweepError(f"{where}: needs a [sweep] table with a name")
+    if not plain_file_name(s["name"]):
+        raise SweepError(f"{where}: sweep 'name' must be a plain file name (it names the "
+                         f"results folder; {FILE_NAME_RULE}), got {s['name']!r}")
     targets = [k for k in ("system", "scenario", "function") if k in s]
     if len(targets) != 1:
         raise SweepError(f"{where}: [sweep] needs exactly one of system, scenario, function "
@@ -241,7 +244,9 @@ def _system_run(system_path: str, params: Mapping[str, Any], metrics: Mapping[st
         import pyarrow.parquet as pq
 
         ts_out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = ts_out.with_suffix(f".{os.getpid()}.tmp")
+        from orchestrator.common.results import temporary_name
+
+        tmp = temporary_name(ts_out)
         pq.write_table(pa.table({"time": res.time, **res.values}), tmp)
         tmp.replace(ts_out)
     return out
@@ -286,7 +291,9 @@ def run_configuration(target: Mapping[str, str], params: dict[str, Any],
 
 
 def _atomic_json(path: Path, data: Mapping[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    from orchestrator.common.results import temporary_name
+
+    tmp = temporary_name(path)
     tmp.write_text(json.dumps(data, default=float))
     os.replace(tmp, path)
 
@@ -353,8 +360,10 @@ def write_table(sweep: Sweep, records: Mapping[str, dict[str, Any]], out: Path) 
     meta = {"name": sweep.name, "source": str(sweep.source), "target": sweep.target,
             "runs": len(sweep.runs), "metrics": sweep.metrics}
     table = table.replace_schema_metadata({"exo.sweep": json.dumps(meta, default=str)})
+    from orchestrator.common.results import temporary_name
+
     path = out / "results.parquet"
-    tmp = out / f".results.{os.getpid()}.tmp"
+    tmp = temporary_name(path)
     pq.write_table(table, tmp)
     os.replace(tmp, path)
     return path
@@ -365,10 +374,14 @@ def run_sweep(spec: str | Path, out: Path | None = None, workers: int | None = N
               ) -> dict[str, Any]:
     """Run (or resume) a sweep; ``scheduler``: a Dask scheduler address or a
     ``dask.distributed`` cluster/Client, None for the local process pool."""
+    from orchestrator.common.results import clean_stale_temporaries
+
     sweep = load_sweep(spec)
     out = Path(out) if out else BUILD_DIR / "sweeps" / sweep.name
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
+    for folder in (out, runs_dir, out / "timeseries"):
+        clean_stale_temporaries(folder)     # left by a sweep killed mid-write
     done = read_records(runs_dir)
     if retry_failed:
         done = {k: r for k, r in done.items() if r.get("status") == "ok"}
