@@ -238,3 +238,74 @@ def test_a_sweep_name_with_a_directory_is_refused(tmp_path):
         sw.load_sweep(spec)
     assert str(e.value) == (f"{spec}: sweep 'name' must be a plain file name (it names the "
                             "results folder; no '/', '\\', NUL, not '.' or '..'), got '../up'")
+
+
+# ---- odd values ---------------------------------------------------------------------------
+
+def _plant_arm_raw():
+    import tomllib
+
+    return tomllib.loads(PLANT_ARM.read_text())
+
+
+def _problems(raw) -> str:
+    from orchestrator.cosim.system import SystemDescriptionError, build_system
+
+    with pytest.raises(SystemDescriptionError) as e:
+        build_system(raw, source=PLANT_ARM)
+    return str(e.value)
+
+
+def test_an_out_of_range_int32_parameter_is_refused_with_the_range(tmp_path, capsys):
+    rc, _, err = _exo(capsys, "simulate", PLANT_ARM, "--out", tmp_path, "--set",
+                      "system.stop=0.01", "--set", "plant.init_mode=99999999999")
+    assert rc == 1
+    assert ("fmus.plant.parameters.init_mode: out of range: an Integer (32-bit) needs a value "
+            "in [-2147483648, 2147483647], got 99999999999") in err, err
+    assert "1215752191" not in err
+    assert not (tmp_path / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("key", ["frequency", "omega"])
+def test_a_negative_sine_frequency_is_refused(key):
+    raw = _plant_arm_raw()
+    raw["signals"][0].pop("frequency")
+    raw["signals"][0][key] = -1.0
+    unit = "Hz" if key == "frequency" else "rad/s"
+    assert f"signals[0]: '{key}' must be >= 0 {unit}, got -1.0" in _problems(raw)
+
+
+def test_a_negative_chirp_frequency_is_refused():
+    raw = _plant_arm_raw()
+    raw["signals"][0] = {"to": "arm.tau_h", "type": "chirp", "amplitude": 1.0, "f0": -2.0,
+                         "f1": 5.0, "duration": 1.0}
+    assert "signals[0]: 'f0' must be >= 0 Hz, got -2.0" in _problems(raw)
+
+
+def test_a_model_name_with_a_path_separator_is_refused():
+    raw = _plant_arm_raw()
+    raw["fmus"]["plant"]["model"] = "../fmi3/ExoskeletonPlant"
+    assert ("fmus.plant: 'model' must be a project model name without a directory (an FMU "
+            "file goes in 'path'), got '../fmi3/ExoskeletonPlant'") in _problems(raw)
+
+
+def test_fast_must_be_a_toml_boolean(tmp_path):
+    from orchestrator.scenarios.definition import ScenarioError, load_scenario
+
+    lib = REPO_ROOT / "orchestrator" / "scenarios" / "library" / "thesis.assistive.toml"
+    text = lib.read_text().replace('fast = true', 'fast = "yes"', 1)
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(str(path))
+    assert "scenario: 'fast' must be a TOML boolean (true or false), got 'yes'" in str(e.value)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "abc"])
+def test_a_bad_stop_reports_only_the_real_message(value, capsys):
+    rc, _, err = _exo(capsys, "simulate", PLANT_ARM, "--set", f"system.stop={value}")
+    assert rc == 1
+    lines = err.strip().splitlines()
+    assert lines[0] == f"exo simulate: {PLANT_ARM}:", err
+    want = {"nan": "nan", "inf": "inf", "-inf": "-inf", "abc": "'abc'"}[value]
+    assert lines[1:] == [f"  system: 'stop' must be a finite number, got {want}"], err

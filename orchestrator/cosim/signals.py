@@ -109,6 +109,15 @@ def _num(spec: Mapping[str, Any], key: str, where: str, default: float | None = 
     return float(val)
 
 
+def _rate(spec: Mapping[str, Any], key: str, where: str, unit: str,
+          default: float | None = None) -> float:
+    """A frequency (``unit``: Hz or rad/s): a finite number >= 0."""
+    val = _num(spec, key, where, default)
+    if val < 0:
+        raise SignalError(f"{where}: '{key}' must be >= 0 {unit}, got {val!r}")
+    return val
+
+
 def _grid(t0: float, t1: float, dt: float, where: str = "signal") -> np.ndarray:
     n = max(2, math.ceil((t1 - t0) / dt - 1e-9) + 1)
     if (why := memory.too_large(2 * n, f"{where}: its table over {t0:g} .. {t1:g} s every "
@@ -167,14 +176,14 @@ def signal_table(spec: Mapping[str, Any], t0: float, t1: float, dt: float, where
     if kind == "sine":
         if "frequency" in spec and "omega" in spec:
             raise SignalError(f"{where}: give 'frequency' (Hz) or 'omega' (rad/s), not both")
-        w = (_num(spec, "omega", where) if "omega" in spec
-             else 2.0 * math.pi * _num(spec, "frequency", where, 0.0))
+        w = (_rate(spec, "omega", where, "rad/s") if "omega" in spec
+             else 2.0 * math.pi * _rate(spec, "frequency", where, "Hz", 0.0))
         ts = _num(spec, "start_time", where, t0)
         v = (_num(spec, "bias", where, 0.0) + _num(spec, "amplitude", where)
              * np.sin(w * (t - ts) + _num(spec, "phase", where, 0.0)))
         return Table(t, v, "linear")
     if kind == "chirp":
-        f0, f1 = _num(spec, "f0", where), _num(spec, "f1", where)
+        f0, f1 = _rate(spec, "f0", where, "Hz"), _rate(spec, "f1", where, "Hz")
         dur = _num(spec, "duration", where)
         if dur <= 0:
             raise SignalError(f"{where}: 'duration' must be > 0")

@@ -335,6 +335,10 @@ def _read_fmu(name: str, spec: Mapping[str, Any], base: Path, problems: list[str
         problems.append(f"{where}: give 'model' (a project model) or 'path' (an FMU file), "
                         "not both")
         return None
+    if "model" in spec and not plain_file_name(spec["model"]):
+        problems.append(f"{where}: 'model' must be a project model name without a directory "
+                        f"(an FMU file goes in 'path'), got {spec['model']!r}")
+        return None
     if "model" in spec:
         path = FMU_DIR / f"fmi{version}" / f"{spec['model']}.fmu"
         if version not in ("2", "3"):
@@ -521,6 +525,21 @@ def _not_exchanged(inst: FmuInstance, var: str) -> str:
     return text
 
 
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
+"""The range of an FMI Integer (FMI 2.0 fmi2Integer, FMI 3.0 Int32): a larger value would
+wrap in the C call, so it is refused here."""
+
+
+def _value_problem(v: Var, value: Any) -> str | None:
+    """What is wrong with setting ``v`` to ``value``: its type, or its range."""
+    if (err := _check_value(v, value)) is not None:
+        return f"type mismatch: {err}"
+    if v.type == "Integer" and not INT32_MIN <= value <= INT32_MAX:
+        return (f"out of range: an Integer (32-bit) needs a value in [{INT32_MIN}, "
+                f"{INT32_MAX}], got {value!r}")
+    return None
+
+
 def _check_value(v: Var, value: Any) -> str | None:
     if v.type.endswith("[]"):
         return f"{v.name} is an array of {v.type[:-2]} of unknown size; it cannot be set"
@@ -529,8 +548,9 @@ def _check_value(v: Var, value: Any) -> str | None:
             math.isfinite(float(value))
         return None if ok else f"a Real needs a finite number, got {value!r}"
     if v.type == "Integer":
-        return None if isinstance(value, int) and not isinstance(value, bool) else \
-            f"an Integer needs an integer, got {value!r}"
+        if not isinstance(value, int) or isinstance(value, bool):
+            return f"an Integer needs an integer, got {value!r}"
+        return None
     if v.type == "Boolean":
         return None if isinstance(value, bool) else f"a Boolean needs true/false, got {value!r}"
     return f"type {v.type} is not supported"
@@ -723,8 +743,8 @@ def _check_parameters(fmus: Mapping[str, FmuInstance], problems: list[str]) -> N
                 problems.append(f"{where}: causality mismatch: {pname!r} is a "
                                 f"{v.causality} and cannot be set")
                 continue
-            if (err := _check_value(v, value)) is not None:
-                problems.append(f"{where}: type mismatch: {err}")
+            if (err := _value_problem(v, value)) is not None:
+                problems.append(f"{where}: {err}")
 
 
 def _check_array_value(inst: FmuInstance, array: ArrayVar, value: Any) -> str | None:
@@ -830,8 +850,15 @@ def _read_signal(s: Any, fmus: Mapping[str, FmuInstance], run: _Settings, base: 
         problems.append(f"{where}: type mismatch: {ref} is {v.type}; only constant, step "
                         "and csv signals drive non-Real inputs")
         return None
+    # the [system] problems (start, stop, signal_step) are reported already: check the
+    # signal itself over a stand-in span rather than add a second message about them
+    t0, t1, dt = run.start, run.stop, run.signal_step
+    if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+        t0, t1 = 0.0, 1.0
+    if not (math.isfinite(dt) and dt > 0):
+        dt = 1e-3
     try:
-        table = signal_table(s, run.start, run.stop, run.signal_step, where, base)
+        table = signal_table(s, t0, t1, dt, where, base)
     except SignalError as exc:
         problems.append(str(exc))
         return None
@@ -997,8 +1024,8 @@ def _read_event(e: Any, fmus: Mapping[str, FmuInstance], run: _Settings, where: 
                         "FMI 2.0 allows changing only tunable parameters after "
                         "initialisation")
         return None
-    if (err := _check_value(v, e["value"])) is not None:
-        problems.append(f"{where}: type mismatch: {err}")
+    if (err := _value_problem(v, e["value"])) is not None:
+        problems.append(f"{where}: {err}")
         return None
     return float(when), ref, e["value"]
 

@@ -380,6 +380,9 @@ def _checked_header(raw: Mapping[str, Any], label: str, problems: list[str]) -> 
     for key in ("name", "title", "source"):
         if not isinstance(header.get(key), str) or not header.get(key):
             problems.append(f"scenario: '{key}' is required (a string)")
+    if "fast" in header and not isinstance(header["fast"], bool):
+        problems.append("scenario: 'fast' must be a TOML boolean (true or false), got "
+                        f"{header['fast']!r}")
     if isinstance(header.get("name"), str) and header["name"] \
             and not plain_file_name(header["name"]):
         problems.append("scenario: 'name' must be a plain file name (it names the results "
