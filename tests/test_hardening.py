@@ -309,3 +309,74 @@ def test_a_bad_stop_reports_only_the_real_message(value, capsys):
     assert lines[0] == f"exo simulate: {PLANT_ARM}:", err
     want = {"nan": "nan", "inf": "inf", "-inf": "-inf", "abc": "'abc'"}[value]
     assert lines[1:] == [f"  system: 'stop' must be a finite number, got {want}"], err
+
+
+# ---- one run at a time per output folder ------------------------------------------------
+
+HOLD = """
+import fcntl, os, sys, time
+os.makedirs(sys.argv[1], exist_ok=True)
+fd = os.open(os.path.join(sys.argv[1], ".exo.lock"), os.O_RDWR | os.O_CREAT, 0o666)
+fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+os.write(fd, b"%d\\n" % os.getpid())
+print("held", flush=True)
+time.sleep(60)
+"""
+
+
+@pytest.fixture
+def held_folder(tmp_path):
+    """An output folder held by another process (pid, folder)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE,
+                         text=True, cwd=REPO_ROOT)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        yield p.pid, out
+    finally:
+        p.kill()
+        p.wait()
+
+
+def _locked_message(out, pid) -> str:
+    return (f"{out}: another exo run (pid {pid}) is writing into this folder (lock "
+            f"{out}/.exo.lock); wait until it ends or choose another output folder")
+
+
+def test_a_second_simulate_into_a_held_folder_is_refused(held_folder, capsys):
+    pid, out = held_folder
+    rc, _, err = _exo(capsys, "simulate", PLANT_ARM, "--out", out, "--set", "system.stop=0.01")
+    assert rc == 1
+    assert err.strip() == f"exo simulate: {_locked_message(out, pid)}", err
+    assert sorted(p.name for p in out.iterdir()) == [".exo.lock"]
+
+
+def test_a_second_scenario_run_into_a_held_folder_is_refused(held_folder, capsys):
+    pid, out = held_folder
+    rc, _, err = _exo(capsys, "scenario", "run", "thesis.assistive", "--out", out)
+    assert rc == 1
+    assert _locked_message(out, pid) in err, err
+    assert sorted(p.name for p in out.iterdir()) == [".exo.lock"]
+
+
+def test_a_second_sweep_into_a_held_folder_is_refused(held_folder, tmp_path, capsys):
+    pid, out = held_folder
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SMALL_SWEEP)
+    rc, _, err = _exo(capsys, "sweep", "run", spec, "--out", out)
+    assert rc == 1
+    assert _locked_message(out, pid) in err, err
+    assert sorted(p.name for p in out.iterdir()) == [".exo.lock"]
+
+
+def test_the_lock_is_released_and_reentrant(tmp_path):
+    from orchestrator.common.results import output_lock
+
+    out = tmp_path / "out"
+    with output_lock(out), output_lock(out):
+        pass
+    with output_lock(out):          # released: taken again
+        pass

@@ -8,6 +8,7 @@ reader never sees a half-written result passed off as complete.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
@@ -15,7 +16,7 @@ import math
 import os
 import platform
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,60 @@ from orchestrator.common.paths import plain_file_name
 
 class OutputPathError(ExoError, ValueError):
     """A file the tool would write outside the output folder the user named."""
+
+
+class OutputLockedError(ExoError):
+    """Another run holds the output folder (not a RuntimeError: a scenario batch must not
+    record it as one scenario's failure and write into the folder anyway)."""
+
+
+LOCK_NAME = ".exo.lock"
+_HELD: dict[str, tuple[int, int]] = {}      # folder (real path) -> (lock fd, depth)
+
+
+@contextlib.contextmanager
+def output_lock(out_dir: Path) -> Iterator[Path]:
+    """Hold ``<out_dir>/.exo.lock`` (an advisory ``flock``, taken without waiting) while a
+    run writes into ``out_dir``: one run at a time per output folder. A second run into the
+    folder fails at once with :class:`OutputLockedError` naming the folder and the holder's
+    pid. Re-entrant within a process. On taking the lock the temporaries that killed runs
+    left in the folder are removed (:func:`clean_stale_temporaries`)."""
+    import fcntl
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    key = os.path.realpath(out_dir)
+    if key in _HELD:
+        fd, depth = _HELD[key]
+        _HELD[key] = (fd, depth + 1)
+        try:
+            yield out_dir / LOCK_NAME
+        finally:
+            fd, depth = _HELD[key]
+            _HELD[key] = (fd, depth - 1)
+        return
+    lock = out_dir / LOCK_NAME
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise OutputLockedError(
+            f"{out_dir}: another exo run (pid {holder}) is writing into this folder (lock "
+            f"{lock}); wait until it ends or choose another output folder") from None
+    except BaseException:
+        os.close(fd)
+        raise
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        clean_stale_temporaries(out_dir)
+        _HELD[key] = (fd, 1)
+        yield lock
+    finally:
+        _HELD.pop(key, None)
+        os.close(fd)           # releases the lock; the file stays (removing it would race)
 
 
 def output_file(out_dir: Path, file_name: str) -> Path:

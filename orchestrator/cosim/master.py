@@ -518,15 +518,17 @@ def run_system(path: str | Path, out: Path, overrides: list[str] | None = None
     that fails writes what it computed before the failure the same way (status "failed",
     the error and the failure time under ``run`` in the configuration and in
     ``metrics.json``) and raises the MasterError again."""
+    from orchestrator.common.results import output_lock
     from orchestrator.cosim.system import load_system
 
     system = load_system(path, overrides or [])
-    try:
-        result = simulate(system)
-    except MasterError as exc:
-        exc.written = write_run(system, failed_result(system, exc), out)[1]
-        raise
-    return result, write_run(system, result, out)[1]
+    with output_lock(out):
+        try:
+            result = simulate(system)
+        except MasterError as exc:
+            exc.written = write_run(system, failed_result(system, exc), out)[1]
+            raise
+        return result, write_run(system, result, out)[1]
 
 
 def failed_result(system: System, exc: MasterError) -> Result:
@@ -544,7 +546,16 @@ def write_run(system: System, result: Result, out: Path, strip: str = "",
     """The time series (Parquet + CSV), the configuration and metrics.json of a run,
     completed or not (how it ended under ``run``); returns (Parquet, metrics.json).
     ``strip``: a prefix removed from the column names (``"inst."`` for one FMU run alone);
-    ``config``: edits the configuration before it is written."""
+    ``config``: edits the configuration before it is written. The folder is held
+    (``.exo.lock``, :func:`orchestrator.common.results.output_lock`) while it is written."""
+    from orchestrator.common.results import output_lock
+
+    with output_lock(out):
+        return _write_run(system, result, out, strip, config)
+
+
+def _write_run(system: System, result: Result, out: Path, strip: str,
+               config: Callable[[dict[str, Any]], None] | None) -> tuple[Path, Path]:
     import pyarrow as pa
 
     from orchestrator.common.results import write_metrics, write_timeseries

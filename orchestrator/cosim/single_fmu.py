@@ -345,7 +345,7 @@ def run(fmu: str | Path, out: Path, opts: Options | None = None) -> Run:
     """Simulate ``fmu`` alone with ``opts`` through ``build_system`` and the native master;
     write ``<model>.parquet``/``.csv`` (configuration in the Parquet metadata) and
     ``metrics.json`` into ``out``."""
-    from orchestrator.common.results import sha256_file
+    from orchestrator.common.results import output_lock, sha256_file
     from orchestrator.cosim.master import MasterError, failed_result, simulate, write_run
 
     fmu, opts = Path(fmu), opts or Options()
@@ -380,11 +380,12 @@ def run(fmu: str | Path, out: Path, opts: Options | None = None) -> Run:
         except SystemDescriptionError as exc:
             raise SystemDescriptionError(str(fmu), [desc.translate(p) for p in exc.problems]
                                          ) from None
-        try:
-            result = simulate(system)
-        except MasterError as exc:
-            exc.written = write_run(system, failed_result(system, exc), out, strip,
-                                    configure)[1]
-            raise
-        parquet, metrics = write_run(system, result, out, strip, configure)
+        with output_lock(out):
+            try:
+                result = simulate(system)
+            except MasterError as exc:
+                exc.written = write_run(system, failed_result(system, exc), out, strip,
+                                        configure)[1]
+                raise
+            parquet, metrics = write_run(system, result, out, strip, configure)
     return Run(result, metrics, parquet, desc, system)

@@ -1113,6 +1113,7 @@ def run(path: str | Path, out: Path, opts: Options | None = None) -> Run:
     """Import and simulate the SSP at ``path``; write ``<system>.parquet``/``.csv``
     (configuration in the Parquet metadata, the FMUs named by their place in the archive) and
     ``metrics.json`` into ``out``."""
+    from orchestrator.common.results import output_lock
     from orchestrator.cosim.master import MasterError, failed_result, simulate, write_run
 
     path = Path(path)
@@ -1126,13 +1127,14 @@ def run(path: str | Path, out: Path, opts: Options | None = None) -> Run:
             cfg["ssp"] = {"source": str(path.resolve()), "notes": imported.notes,
                           "overrides": list((opts or Options()).overrides)}
 
-        try:
-            result = simulate(system)
-        except MasterError as exc:
-            exc.written = write_run(system, failed_result(system, exc), out,
-                                    config=configure)[1]
-            raise
-        parquet, metrics = write_run(system, result, out, config=configure)
+        with output_lock(out):
+            try:
+                result = simulate(system)
+            except MasterError as exc:
+                exc.written = write_run(system, failed_result(system, exc), out,
+                                        config=configure)[1]
+                raise
+            parquet, metrics = write_run(system, result, out, config=configure)
     return Run(result, metrics, parquet, imported, system)
 
 

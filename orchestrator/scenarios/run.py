@@ -22,17 +22,25 @@ def run_scenario(scenario: Scenario | str, out: Path | None = None,
                  overrides: Sequence[str] = (), progress: Any = None,
                  plots: bool = True) -> dict[str, Any]:
     """Run a scenario (every run through the native master), write its results, metrics.json
-    and plots into ``out`` (default ``build/scenarios/<name>``); return the metrics document."""
-    import pyarrow as pa
-
-    from orchestrator.common.results import _atomic_write, write_timeseries
-    from orchestrator.cosim.master import run_config, simulate
+    and plots into ``out`` (default ``build/scenarios/<name>``); return the metrics document.
+    The folder is held (``.exo.lock``) for the whole run: one run at a time per folder."""
+    from orchestrator.common.results import output_lock
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, overrides)
     if isinstance(scenario, Scenario) and overrides:
         sc = load_scenario(sc.path or sc.name, [*sc.overrides, *overrides])
     out = Path(out) if out else BUILD_DIR / "scenarios" / sc.name
-    out.mkdir(parents=True, exist_ok=True)
+    with output_lock(out):
+        return _run_into(sc, out, progress, plots)
+
+
+def _run_into(sc: Scenario, out: Path, progress: Any, plots: bool) -> dict[str, Any]:
+    """:func:`run_scenario` with the output folder ``out`` held."""
+    import pyarrow as pa
+
+    from orchestrator.common.results import _atomic_write, write_timeseries
+    from orchestrator.cosim.master import run_config, simulate
+
     ns: dict[str, np.ndarray] = {}
     configs: dict[str, Any] = {}
     signals: dict[str, dict[str, Any]] = {}

@@ -374,10 +374,19 @@ def run_sweep(spec: str | Path, out: Path | None = None, workers: int | None = N
               ) -> dict[str, Any]:
     """Run (or resume) a sweep; ``scheduler``: a Dask scheduler address or a
     ``dask.distributed`` cluster/Client, None for the local process pool."""
-    from orchestrator.common.results import clean_stale_temporaries
+    from orchestrator.common.results import output_lock
 
     sweep = load_sweep(spec)
     out = Path(out) if out else BUILD_DIR / "sweeps" / sweep.name
+    with output_lock(out):
+        return _run_sweep_into(sweep, out, workers, scheduler, retry_failed, progress)
+
+
+def _run_sweep_into(sweep: Sweep, out: Path, workers: int | None, scheduler: Any,
+                    retry_failed: bool, progress: bool) -> dict[str, Any]:
+    """:func:`run_sweep` with the output folder ``out`` held."""
+    from orchestrator.common.results import clean_stale_temporaries
+
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     for folder in (out, runs_dir, out / "timeseries"):
