@@ -8,7 +8,11 @@ drift from the C that produces the frames.
 ``exo telemetry record --port PORT [--out DIR]`` reads a run from the board and writes the
 same result format as the simulations (orchestrator/common/results.py): ``telemetry.parquet`` /
 ``.csv`` with a ``time`` column and the signals under the names the models use
-(``theta_p``, ``tau_vsm``, ...), and ``metrics.json``.
+(``theta_p``, ``tau_vsm``, ...), and ``metrics.json``. A malformed frame never ends a
+recording: it is counted and skipped (``frames_bad_crc``: bad COBS, bad CRC or over-long;
+``frames_bad_length``: a known type with the wrong length; ``frames_unknown_type``), the
+counts are in the metrics and under ``malformed_frames`` in the configuration, and
+``exo telemetry record`` prints them at the end.
 """
 
 from __future__ import annotations
