@@ -23,7 +23,7 @@ def _telemetry_payload(k: int) -> bytes:
 
 
 class _FakeSerial:
-    """A serial port that delivers ``data`` once, then nothing."""
+    """A serial port that delivers ``data`` in its first read, then nothing."""
 
     def __init__(self, data: bytes):
         self._data = data
@@ -41,7 +41,8 @@ class _FakeSerial:
         return len(data)
 
     def read(self, n: int) -> bytes:
-        chunk, self._data = self._data[:n], self._data[n:]
+        # all at once: the whole stream is decoded whatever the recording's duration
+        chunk, self._data = self._data, b""
         return chunk
 
 
@@ -66,6 +67,10 @@ def test_malformed_telemetry_frames_are_counted_and_skipped(tmp_path):
     assert pq.read_table(tmp_path / "telemetry.parquet").num_rows == 1000
     config = json.loads((tmp_path / "metrics.json").read_text())["config"]
     assert config["malformed_frames"] == {"bad_crc": 1, "bad_length": 1, "unknown_type": 1}
+    from orchestrator.common.results import read_config
+
+    assert read_config(tmp_path / "telemetry.parquet")["malformed_frames"] == \
+        config["malformed_frames"]
 
 
 def test_telemetry_record_cli_reports_the_malformed_counts(tmp_path, monkeypatch, capsys):
