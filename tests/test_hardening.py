@@ -203,6 +203,8 @@ def test_a_resumed_sweep_removes_the_temporaries_of_dead_processes(tmp_path):
     dead = _dead_pid()
     stale = [out / f".results.{dead}.tmp", out / "timeseries" / f"abc.{dead}.tmp",
              out / "runs" / f".abc.json.{dead}.tmp", out / f".metrics.json.{dead}-3.tmp"]
+    mine = out / f"notes.{dead}.tmp"      # not the tool's: left alone in the sweep folder
+    mine.write_bytes(b"user")
     live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
         kept = out / f".results.{live.pid}.tmp"
@@ -211,6 +213,7 @@ def test_a_resumed_sweep_removes_the_temporaries_of_dead_processes(tmp_path):
         sw.run_sweep(spec, out, workers=1, progress=False)
         assert [p for p in stale if p.exists()] == []
         assert kept.exists()            # its writer is still running
+        assert mine.exists()
     finally:
         live.kill()
         live.wait()
@@ -385,3 +388,16 @@ def test_the_lock_is_released_and_reentrant(tmp_path):
         pass
     with output_lock(out):          # released: taken again
         pass
+
+
+def test_a_simulate_into_a_folder_removes_the_temporaries_of_dead_processes(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = _dead_pid()
+    stale = out / f".plant_arm.parquet.{dead}-0.tmp"
+    stale.write_bytes(b"partial")
+    rc, _, err = _exo(capsys, "simulate", PLANT_ARM, "--out", out, "--set", "system.stop=0.01")
+    assert rc == 0, err
+    assert not stale.exists()
+    assert sorted(p.name for p in out.iterdir()) == [".exo.lock", "metrics.json",
+                                                      "plant_arm.csv", "plant_arm.parquet"]

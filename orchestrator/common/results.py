@@ -142,10 +142,12 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def clean_stale_temporaries(folder: Path) -> list[Path]:
-    """Remove the temporaries (``*.<pid>.tmp``, ``*.<pid>-<n>.tmp``) in ``folder`` whose
-    writing process no longer runs (killed mid-write); those of running processes stay.
-    Returns the files removed."""
+def clean_stale_temporaries(folder: Path, hidden_only: bool = True) -> list[Path]:
+    """Remove the temporaries (``.<name>.<pid>.tmp``, ``.<name>.<pid>-<n>.tmp``) in
+    ``folder`` whose writing process no longer runs (killed mid-write); those of running
+    processes stay. ``hidden_only=False`` also takes ``<name>.<pid>.tmp`` (the form older
+    sweeps left in ``timeseries/``; only for folders the tool owns). Returns the files
+    removed."""
     removed = []
     try:
         entries = list(Path(folder).iterdir())
@@ -153,6 +155,8 @@ def clean_stale_temporaries(folder: Path) -> list[Path]:
         return removed
     for p in entries:
         m = _TMP_PID.search(p.name)
+        if hidden_only and not p.name.startswith("."):
+            continue
         if m and p.is_file() and not _pid_alive(int(m.group(1))):
             p.unlink(missing_ok=True)
             removed.append(p)

@@ -389,8 +389,9 @@ def _run_sweep_into(sweep: Sweep, out: Path, workers: int | None, scheduler: Any
 
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    for folder in (out, runs_dir, out / "timeseries"):
+    for folder in (out, runs_dir):
         clean_stale_temporaries(folder)     # left by a sweep killed mid-write
+    clean_stale_temporaries(out / "timeseries", hidden_only=False)
     done = read_records(runs_dir)
     if retry_failed:
         done = {k: r for k, r in done.items() if r.get("status") == "ok"}
