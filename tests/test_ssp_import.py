@@ -39,24 +39,16 @@ from orchestrator.cosim.system import System, build_system, load_system
 from orchestrator.interop import ssp_import
 from orchestrator.interop.ssp import NS, SspExport, export_ssp
 from orchestrator.interop.ssp_import import SspImportError
+from tests.project_data import REFERENCE_FMUS_MISSING, reference_fmus
 
 SYSTEMS = REPO_ROOT / "examples" / "systems"
 EXAMPLES = sorted(SYSTEMS.glob("*.toml"))
 
 
-def _reference_dir() -> Path | None:
-    env = os.environ.get("EXO_REFERENCE_FMUS")
-    if env:
-        return Path(env)
-    for parent in REPO_ROOT.parents:
-        cand = parent / "shared" / "fixtures" / "reference-fmus"
-        if cand.is_dir():
-            return cand
-    return None
-
-
-REF = _reference_dir()
-needs_ref = pytest.mark.skipif(REF is None, reason="Reference FMUs not found")
+REF = reference_fmus()
+if REF is None and os.environ.get("EXO_REQUIRE_REFERENCE_FMUS"):
+    raise RuntimeError(REFERENCE_FMUS_MISSING)
+needs_ref = pytest.mark.skipif(REF is None, reason=REFERENCE_FMUS_MISSING)
 
 
 def dahlquist(version: str) -> Path:

@@ -24,6 +24,7 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.common.paths import FMU_DIR, REPO_ROOT
 from orchestrator.common.results import source_revision
+from tests.project_data import REFERENCE_FMUS_MISSING, reference_fmus
 
 # a tiny scenario: PositionControl holding the link at 1 rad for 0.3 s; its one requirement
 # (the largest link angle <= 1.5 rad) holds from theta_p = 1 rad and fails from 2 rad
@@ -184,20 +185,12 @@ def test_system_parquet_columns_carry_units(tmp_path: Path,
     assert meta(schema.field("plant.omega_p"))["unit"] == "rad/s"
 
 
-def _reference_dir() -> Path | None:
-    env = os.environ.get("EXO_REFERENCE_FMUS")
-    if env:
-        return Path(env)
-    for parent in REPO_ROOT.parents:
-        if (cand := parent / "shared" / "fixtures" / "reference-fmus").is_dir():
-            return cand
-    return None
+REF = reference_fmus()
+if REF is None and os.environ.get("EXO_REQUIRE_REFERENCE_FMUS"):
+    raise RuntimeError(REFERENCE_FMUS_MISSING)
 
 
-REF = _reference_dir()
-
-
-@pytest.mark.skipif(REF is None, reason="Reference FMUs not found")
+@pytest.mark.skipif(REF is None, reason=REFERENCE_FMUS_MISSING)
 @pytest.mark.parametrize("version", ["2", "3"])
 def test_declared_types_and_integers_of_an_outside_fmu(tmp_path: Path, version: str,
                                                        capsys: pytest.CaptureFixture[str]) -> None:

@@ -8,14 +8,16 @@ reader never sees a half-written result passed off as complete.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
+import itertools
 import json
 import math
 import os
 import platform
-import tempfile
-from collections.abc import Mapping
+import re
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,76 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
+
+from orchestrator.common.errors import ExoError
+from orchestrator.common.paths import plain_file_name
+
+
+class OutputPathError(ExoError, ValueError):
+    """A file the tool would write outside the output folder the user named."""
+
+
+class OutputLockedError(ExoError):
+    """Another run holds the output folder (not a RuntimeError: a scenario batch must not
+    record it as one scenario's failure and write into the folder anyway)."""
+
+
+LOCK_NAME = ".exo.lock"
+_HELD: dict[str, tuple[int, int]] = {}      # folder (real path) -> (lock fd, depth)
+
+
+@contextlib.contextmanager
+def output_lock(out_dir: Path) -> Iterator[Path]:
+    """Hold ``<out_dir>/.exo.lock`` (an advisory ``flock``, taken without waiting) while a
+    run writes into ``out_dir``: one run at a time per output folder. A second run into the
+    folder fails at once with :class:`OutputLockedError` naming the folder and the holder's
+    pid. Re-entrant within a process. On taking the lock the temporaries that killed runs
+    left in the folder are removed (:func:`clean_stale_temporaries`)."""
+    import fcntl
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    key = os.path.realpath(out_dir)
+    if key in _HELD:
+        fd, depth = _HELD[key]
+        _HELD[key] = (fd, depth + 1)
+        try:
+            yield out_dir / LOCK_NAME
+        finally:
+            fd, depth = _HELD[key]
+            _HELD[key] = (fd, depth - 1)
+        return
+    lock = out_dir / LOCK_NAME
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise OutputLockedError(
+            f"{out_dir}: another exo run (pid {holder}) is writing into this folder (lock "
+            f"{lock}); wait until it ends or choose another output folder") from None
+    except BaseException:
+        os.close(fd)
+        raise
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        clean_stale_temporaries(out_dir)
+        _HELD[key] = (fd, 1)
+        yield lock
+    finally:
+        _HELD.pop(key, None)
+        os.close(fd)           # releases the lock; the file stays (removing it would race)
+
+
+def output_file(out_dir: Path, file_name: str) -> Path:
+    """``out_dir / file_name``, refused (:class:`OutputPathError`) unless it is a file inside
+    ``out_dir``: the writers' second line of defence behind the checks at load."""
+    if not plain_file_name(file_name):
+        raise OutputPathError(f"{out_dir}: refusing to write {file_name!r} there: a result "
+                              "file name must not contain '/', '\\' or NUL, nor be '.' or '..'")
+    return Path(out_dir) / file_name
 
 
 def sha256_file(path: Path) -> str:
@@ -75,15 +147,64 @@ def source_revision(root: Path | None = None) -> dict[str, Any]:
     return {"commit": commit, "dirty": dirty}
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+_TMP_COUNTER = itertools.count()
+_TMP_PID = re.compile(r"\.(\d+)(?:-\d+)?\.tmp$")
+
+
+def temporary_name(path: Path) -> Path:
+    """The temporary a writer of ``path`` writes before renaming it into place:
+    ``.<name>.<pid>-<n>.tmp`` beside it (the pid lets :func:`clean_stale_temporaries` tell
+    the leftovers of a killed process from a write in progress)."""
+    return path.with_name(f".{path.name}.{os.getpid()}-{next(_TMP_COUNTER)}.tmp")
+
+
+def _pid_alive(pid: int) -> bool:
     try:
-        write(Path(tmp))
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def clean_stale_temporaries(folder: Path, hidden_only: bool = True) -> list[Path]:
+    """Remove the temporaries (``.<name>.<pid>.tmp``, ``.<name>.<pid>-<n>.tmp``) in
+    ``folder`` whose writing process no longer runs (killed mid-write); those of running
+    processes stay. ``hidden_only=False`` also takes ``<name>.<pid>.tmp`` (the form older
+    sweeps left in ``timeseries/``; only for folders the tool owns). Returns the files
+    removed."""
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return removed
+    for p in entries:
+        m = _TMP_PID.search(p.name)
+        if hidden_only and not p.name.startswith("."):
+            continue
+        if m and p.is_file() and not _pid_alive(int(m.group(1))):
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    """Write ``path`` through a temporary renamed into place; the file is created with the
+    mode of a normal file (0666 less the umask, not tempfile's 0600)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        tmp = temporary_name(path)
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:
+            continue
+    try:
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -196,8 +317,8 @@ def write_timeseries(out_dir: Path, name: str, table: pa.Table,
     if run is not None:
         meta[b"exo.run"] = json.dumps(run, sort_keys=True, default=str).encode()
     table = table.replace_schema_metadata(meta)
-    parquet = out_dir / f"{name}.parquet"
-    csv = out_dir / f"{name}.csv"
+    parquet = output_file(out_dir, f"{name}.parquet")
+    csv = output_file(out_dir, f"{name}.csv")
     typed = annotate_columns(table, config) if annotate else table
     _atomic_write(parquet, lambda p: pq.write_table(typed, p))
     _atomic_write(csv, lambda p: pacsv.write_csv(table, p))
@@ -231,7 +352,7 @@ def write_metrics(out_dir: Path, metrics: Mapping[str, float],
     for key, value in (status or {}).items():
         if key not in doc:
             doc[key] = None if isinstance(value, float) and not math.isfinite(value) else value
-    path = out_dir / "metrics.json"
+    path = output_file(out_dir, "metrics.json")
     text = json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n"
     _atomic_write(path, lambda p: p.write_text(text))
     return path
