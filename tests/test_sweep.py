@@ -39,6 +39,20 @@ def quadratic(params: dict) -> dict:
     return {"f": x * x + 3 * y, "g": math.sin(x) * y}
 
 
+def crashing(params: dict) -> dict:
+    """quadratic, except that the run with x == crash_at kills its own process (os.abort)."""
+    if params.get("crash_at") is not None and float(params["x"]) == params["crash_at"]:
+        log = os.environ.get("EXO_TEST_SWEEP_LOG")
+        if log:
+            with open(log, "a") as f:
+                f.write(sw.run_key(params) + "\n")
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_CORE, (0, 0))    # no core file
+        os.abort()
+    return quadratic(params)
+
+
 def _spec(tmp: Path, body: str) -> Path:
     p = tmp / "spec.toml"
     p.write_text(body)
@@ -259,3 +273,71 @@ cases = [{ "label.v" = "poly", "plant.vsm_type" = 1 },
     i = rows["param.label.v"].index("band N = 4")
     assert rows["metric.tau_error_nm"][i] == pytest.approx(direct["tau_error_nm"])
     assert rows["metric.tau_error_nm"][0] != pytest.approx(rows["metric.tau_error_nm"][1])
+
+
+CRASH = """
+[sweep]
+name = "crash"
+function = "tests.test_sweep:crashing"
+[[axes]]
+param = "x"
+values = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0,
+          10.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 18.0, 19.0]
+[[axes]]
+param = "crash_at"
+values = [3.0]
+"""
+
+
+def test_a_crashing_run_is_isolated_and_recorded_with_its_signal(tmp_path: Path) -> None:
+    """20 runs, one calls os.abort(): that run is recorded as crashed (SIGABRT), run once, not
+    resubmitted; the 19 others complete."""
+    spec = _spec(tmp_path, CRASH)
+    log = tmp_path / "crashes.log"
+    os.environ["EXO_TEST_SWEEP_LOG"] = str(log)
+    try:
+        res = sw.run_sweep(spec, tmp_path / "out", workers=2, progress=False)
+    finally:
+        del os.environ["EXO_TEST_SWEEP_LOG"]
+    culprit = sw.run_key({"x": 3.0, "crash_at": 3.0})
+    assert res["runs"] == 20 and res["ran"] == 20
+    assert res["ok"] == 19 and res["crashed"] == 1 and res["failed"] == 0
+    assert [p["key"] for p in res["problems"]] == [culprit]
+    assert res["problems"][0]["params"] == {"x": 3.0, "crash_at": 3.0}
+    rows = _rows(Path(res["table"]))
+    assert len(rows) == 20
+    assert rows[culprit]["status"] == "crashed" and "SIGABRT" in rows[culprit]["error"]
+    assert all(r["status"] == "ok" for k, r in rows.items() if k != culprit)
+    rec = json.loads((tmp_path / "out" / "runs" / f"{culprit}.json").read_text())
+    assert rec["status"] == "crashed" and rec["signal"] == "SIGABRT"
+    assert rec["exit_code"] == -signal.SIGABRT and rec["metrics"] == {}
+    assert log.read_text().split().count(culprit) == 1   # run once, not resubmitted
+    # a rerun keeps the record; --retry-failed runs the crashed run again (and it crashes again)
+    again = sw.run_sweep(spec, tmp_path / "out", workers=2, progress=False)
+    assert again["ran"] == 0 and again["crashed"] == 1
+    retry = sw.run_sweep(spec, tmp_path / "out", workers=2, progress=False, retry_failed=True)
+    assert retry["ran"] == 1 and retry["crashed"] == 1 and retry["ok"] == 19
+
+
+def test_exo_sweep_run_exits_1_and_names_the_failed_and_crashed_runs(tmp_path: Path) -> None:
+    body = CRASH.replace("values = [3.0]", "values = [3.0]\n[[axes]]\nparam = \"fail_at\"\n"
+                         "values = [5.0]")
+    spec = _spec(tmp_path, body)
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    cmd = [str(EXO), "sweep", "run", str(spec), "--out", str(tmp_path / "out"), "--workers", "3"]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 1, done.stderr
+    crashed = sw.run_key({"x": 3.0, "crash_at": 3.0, "fail_at": 5.0})
+    failed = sw.run_key({"x": 5.0, "crash_at": 3.0, "fail_at": 5.0})
+    text = done.stdout + done.stderr
+    assert "20 runs" in text and "18 ok, 1 failed, 1 crashed" in text, text
+    crash_line = next(line for line in text.splitlines() if crashed in line)
+    assert "crashed" in crash_line and "SIGABRT" in crash_line and "x=3.0" in crash_line
+    fail_line = next(line for line in text.splitlines() if failed in line)
+    assert "failed" in fail_line and "diverged at x = 5.0" in fail_line and "x=5.0" in fail_line
+    ok = _spec(tmp_path, body.replace("values = [3.0]", "values = [99.0]")
+               .replace("values = [5.0]", "values = [99.0]"))
+    cmd[3], cmd[5] = str(ok), str(tmp_path / "ok")
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "20 ok, 0 failed, 0 crashed" in done.stdout
