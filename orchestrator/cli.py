@@ -439,8 +439,13 @@ def _sweep_run(args: argparse.Namespace) -> int:
     summary = run_sweep(args.spec, Path(args.out) if args.out else None, workers=args.workers,
                         scheduler=args.scheduler, retry_failed=args.retry_failed)
     print(f"exo sweep: {summary['runs']} runs ({summary['ran']} run now, {summary['skipped']} "
-          f"already done, {summary['failed']} failed); results in {summary['table']}")
-    return 0
+          f"already done; {summary['ok']} ok, {summary['failed']} failed, "
+          f"{summary['crashed']} crashed); results in {summary['table']}")
+    for p in summary["problems"]:
+        params = ", ".join(f"{k}={v}" for k, v in p["params"].items())
+        print(f"exo sweep: {p['status']}: run {p['key']} ({params}): {p['error']}",
+              file=sys.stderr)
+    return 1 if summary["problems"] else 0
 
 
 def _version() -> str:

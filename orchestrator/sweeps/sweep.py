@@ -42,14 +42,16 @@ Every run has a key (a hash of its parameters).  A finished run is written at on
 ``runs/<key>.json`` (atomic rename), by the worker that ran it (local pool) or by the client as
 its future completes (Dask), so killing the sweep or a worker loses no finished run; a rerun
 reads ``runs/`` and skips what is there.  A run that raises is recorded with its error
-(``status = "failed"``) and the sweep goes on; ``--retry-failed`` runs those again.  At the end
+(``status = "failed"``) and the sweep goes on.  A run whose process dies (a signal such as
+SIGABRT or SIGSEGV, ``os._exit``, the OOM killer) is recorded as ``status = "crashed"`` with
+``signal`` and ``exit_code`` (Dask: after Dask's own retries, with what Dask reports); it is not
+run again and takes no other run with it.  ``--retry-failed`` runs failed and crashed runs again.  At the end
 ``results.parquet`` holds one row per run: ``key``, ``status``, ``error``, ``wall_time_s``,
 ``param.<name>`` and ``metric.<name>`` columns.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import hashlib
 import importlib
 import itertools
@@ -423,9 +425,19 @@ def _run_sweep_into(sweep: Sweep, out: Path, workers: int | None, scheduler: Any
     wall = time.perf_counter() - t0
     records = read_records(runs_dir)
     table = write_table(sweep, records, out)
-    failed = sum(1 for k in map(run_key, sweep.runs) if records.get(k, {}).get("status") != "ok")
+    problems = []
+    for params in sweep.runs:
+        key = run_key(params)
+        rec = records.get(key, {"status": "failed", "error": "no record"})
+        if rec.get("status") != "ok":
+            problems.append({"key": key, "params": params,
+                             "status": "crashed" if rec.get("status") == "crashed" else "failed",
+                             "error": rec.get("error", "")})
+    crashed = sum(1 for p in problems if p["status"] == "crashed")
     summary = {"name": sweep.name, "runs": len(sweep.runs), "ran": len(jobs),
-               "skipped": len(sweep.runs) - len(jobs), "failed": failed, "wall_time_s": wall,
+               "skipped": len(sweep.runs) - len(jobs), "ok": len(sweep.runs) - len(problems),
+               "failed": len(problems) - crashed, "crashed": crashed, "problems": problems,
+               "wall_time_s": wall,
                "runs_per_second": len(jobs) / wall if wall > 0 and jobs else 0.0,
                "table": str(table)}
     if sweep.plot:
@@ -433,36 +445,125 @@ def _run_sweep_into(sweep: Sweep, out: Path, workers: int | None, scheduler: Any
     return summary
 
 
-def _run_local(jobs: list[dict[str, Any]], workers: int | None, bar: Any) -> None:
-    n = max(1, workers or os.cpu_count() or 1)
-    pending = list(jobs)
-    restarts = 0
-    while pending:
-        ctx = multiprocessing.get_context("spawn")
+def _worker_loop(conn: Any) -> None:
+    """A local worker: run the jobs the parent sends over ``conn`` (None: stop), one at a time,
+    and answer each with its status once its record is on disk."""
+    while True:
         try:
-            with cf.ProcessPoolExecutor(max_workers=min(n, len(pending)), mp_context=ctx) as ex:
-                futs = {ex.submit(execute, j): j for j in pending}
-                for fut in cf.as_completed(futs):
-                    fut.result()
-                    pending.remove(futs[fut])
-                    if bar is not None:
-                        bar.update(1)
-        except cf.process.BrokenProcessPool:
-            # a worker died (killed, out of memory): finished runs are on disk; run the rest
-            # in a new pool; a run in flight when the worker died is run again
-            restarts += 1
-            pending = [j for j in pending if not Path(j["record"]).is_file()]
-            if restarts > 3:
-                for j in pending:
-                    _atomic_json(Path(j["record"]), {
-                        "key": j["key"], "params": j["params"], "status": "failed",
-                        "error": "worker process died 4 times while this run was pending",
-                        "metrics": {}, "wall_time_s": 0.0})
-                return
+            job = conn.recv()
+        except (EOFError, OSError):
+            return                          # the parent is gone
+        if job is None:
+            return
+        rec = execute(job)
+        conn.send(rec["status"])
+
+
+def exit_description(exit_code: int | None) -> tuple[str, str | None]:
+    """``(text, signal name)`` for a dead process's ``multiprocessing`` exit code (negative:
+    killed by that signal)."""
+    import signal as _signal
+
+    if exit_code is not None and exit_code < 0:
+        try:
+            name = _signal.Signals(-exit_code).name
+        except ValueError:
+            name = f"signal {-exit_code}"
+        return f"killed by {name} (signal {-exit_code})", name
+    return f"exited with code {exit_code} without a result", None
+
+
+def crashed_record(job: Mapping[str, Any], error: str, wall: float, signal_name: str | None,
+                   exit_code: int | None) -> dict[str, Any]:
+    return {"key": job["key"], "params": job["params"], "status": "crashed", "error": error,
+            "signal": signal_name, "exit_code": exit_code, "metrics": {}, "wall_time_s": wall,
+            "host": os.uname().nodename}
+
+
+class _Worker:
+    """One worker process with its own pipe: a death maps to exactly the job it was running."""
+
+    def __init__(self, ctx: Any) -> None:
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_loop, args=(child,), daemon=True)
+        self.proc.start()
+        child.close()
+        self.job: dict[str, Any] | None = None
+        self.t0 = 0.0
+
+    def give(self, job: dict[str, Any]) -> None:
+        self.job, self.t0 = job, time.perf_counter()
+        self.conn.send(job)
+
+    def stop(self) -> None:
+        try:
+            self.conn.send(None)
+        except OSError:
+            pass
+        self.proc.join(timeout=5)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join()
+        self.conn.close()
+
+
+def _run_local(jobs: list[dict[str, Any]], workers: int | None, bar: Any) -> None:
+    """Run the jobs on ``workers`` local processes (spawned, reused from run to run).  A worker
+    that dies (a signal, ``os._exit``, the OOM killer) takes only its own run with it: that run
+    is recorded as ``crashed`` with the signal or exit code and is not run again (``--retry-failed``
+    does); a fresh worker takes the next run."""
+    from multiprocessing.connection import wait
+
+    ctx = multiprocessing.get_context("spawn")
+    pending = list(reversed(jobs))
+    busy: list[_Worker] = []
+    idle: list[_Worker] = []
+    limit = max(1, workers or os.cpu_count() or 1)
+    try:
+        while pending or busy:
+            while pending and len(busy) < limit:
+                w = idle.pop() if idle else _Worker(ctx)
+                w.give(pending.pop())
+                busy.append(w)
+            ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy])
+            for w in [w for w in busy if w.conn in ready or w.proc.sentinel in ready]:
+                job = w.job
+                assert job is not None
+                try:
+                    if w.conn.poll():
+                        w.conn.recv()
+                        busy.remove(w)
+                        idle.append(w)
+                        w.job = None
+                        if bar is not None:
+                            bar.update(1)
+                        continue
+                except (EOFError, OSError):
+                    pass
+                if w.proc.is_alive() and w.proc.sentinel not in ready:
+                    continue                # a wake-up with nothing to read yet
+                # the worker died while running ``job``
+                w.proc.join()
+                busy.remove(w)
+                w.conn.close()
+                wall = time.perf_counter() - w.t0
+                if not Path(job["record"]).is_file():   # (it may have died after writing it)
+                    text, sig = exit_description(w.proc.exitcode)
+                    _atomic_json(Path(job["record"]), crashed_record(
+                        job, f"worker process {text} while running this run (pid {w.proc.pid})",
+                        wall, sig, w.proc.exitcode))
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        for w in busy:
+            w.proc.kill()
+            w.proc.join()
+        for w in idle:
+            w.stop()
 
 
 def _run_dask(jobs: list[dict[str, Any]], scheduler: Any, bar: Any) -> None:
-    from dask.distributed import Client, as_completed
+    from dask.distributed import Client, KilledWorker, as_completed
 
     own = isinstance(scheduler, str)
     client = Client(scheduler) if own else (scheduler if isinstance(scheduler, Client)
@@ -476,7 +577,10 @@ def _run_dask(jobs: list[dict[str, Any]], scheduler: Any, bar: Any) -> None:
             j = job_of[fut.key]
             try:
                 rec = fut.result()
-            except Exception as exc:  # noqa: BLE001 - lost worker beyond the retries
+            except KilledWorker as exc:  # its workers died running it, beyond Dask's retries
+                rec = crashed_record(j, f"KilledWorker: {exc}", 0.0, None, None)
+                rec["host"] = None
+            except Exception as exc:  # noqa: BLE001 - execute() catches the run's own errors
                 rec = {"key": j["key"], "params": j["params"], "status": "failed",
                        "error": f"{type(exc).__name__}: {exc}", "metrics": {}, "wall_time_s": 0.0}
             _atomic_json(Path(j["record"]), rec)
