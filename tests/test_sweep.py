@@ -341,3 +341,23 @@ def test_exo_sweep_run_exits_1_and_names_the_failed_and_crashed_runs(tmp_path: P
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stderr
     assert "20 ok, 0 failed, 0 crashed" in done.stdout
+
+
+def test_dask_a_crashing_run_is_recorded_as_crashed_and_the_others_complete(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dask retries a task whose worker died (distributed.scheduler.allowed-failures); beyond
+    that the run is recorded as crashed with what Dask reports (KilledWorker)."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    monkeypatch.setenv("PYTHONPATH", str(REPO_ROOT))
+    body = CRASH.replace("10.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 18.0, 19.0", "")
+    spec = _spec(tmp_path, body.replace("9.0,", "9.0"))
+    culprit = sw.run_key({"x": 3.0, "crash_at": 3.0})
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                         dashboard_address=None) as cluster, Client(cluster) as client:
+        res = sw.run_sweep(spec, tmp_path / "out", scheduler=client, progress=False)
+    assert res["runs"] == 10 and res["crashed"] == 1 and res["ok"] == 9, res["problems"]
+    rec = json.loads((tmp_path / "out" / "runs" / f"{culprit}.json").read_text())
+    assert rec["status"] == "crashed" and rec["error"].startswith("KilledWorker: ")
