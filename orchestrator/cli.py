@@ -659,7 +659,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     sweep = sub.add_parser("sweep", help="batch parameter sweeps")
     sweep_sub = sweep.add_subparsers(dest="what", required=True)
-    sweep_run = sweep_sub.add_parser("run", help="run (or resume) a sweep file")
+    sweep_run = sweep_sub.add_parser("run", help="run (or resume) a sweep file (exit 1 when "
+                                     "a run failed or crashed)")
     sweep_run.add_argument("spec", help="sweep TOML (e.g. examples/sweeps/vsm_variants_plant.toml)")
     sweep_run.add_argument("--out", default=None, help="output directory "
                            "(default build/sweeps/<name>)")
