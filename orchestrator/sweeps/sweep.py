@@ -44,8 +44,9 @@ its future completes (Dask), so killing the sweep or a worker loses no finished 
 reads ``runs/`` and skips what is there.  A run that raises is recorded with its error
 (``status = "failed"``) and the sweep goes on.  A run whose process dies (a signal such as
 SIGABRT or SIGSEGV, ``os._exit``, the OOM killer) is recorded as ``status = "crashed"`` with
-``signal`` and ``exit_code`` (Dask: after Dask's own retries, with what Dask reports); it is not
-run again and takes no other run with it.  ``--retry-failed`` runs failed and crashed runs again.  At the end
+``signal`` and ``exit_code``; it is not run again and takes no other run with it.  (Dask: after
+Dask's own retries, the runs Dask reports as KilledWorker are run again one at a time, and only
+one whose worker dies again is recorded as crashed, with Dask's message.)  ``--retry-failed`` runs failed and crashed runs again.  At the end
 ``results.parquet`` holds one row per run: ``key``, ``status``, ``error``, ``wall_time_s``,
 ``param.<name>`` and ``metric.<name>`` columns.
 """
@@ -572,15 +573,31 @@ def _run_dask(jobs: list[dict[str, Any]], scheduler: Any, bar: Any) -> None:
         # the client persists the records (workers may run on other machines)
         remote = [{**j, "record": None, "timeseries": j["timeseries"]} for j in jobs]
         futures = client.map(execute, remote, pure=False, retries=2)
-        job_of = {f.key: j for f, j in zip(futures, jobs)}
+        job_of = {f.key: (j, r) for f, j, r in zip(futures, jobs, remote)}
+        killed = []
         for fut in as_completed(futures):
-            j = job_of[fut.key]
+            j, r = job_of[fut.key]
             try:
                 rec = fut.result()
-            except KilledWorker as exc:  # its workers died running it, beyond Dask's retries
+            except KilledWorker:
+                # Dask blames every run in flight on a worker that died, also the innocent
+                # ones queued next to the culprit: these are run again below, one at a time
+                killed.append((j, r))
+                continue
+            except Exception as exc:  # noqa: BLE001 - execute() catches the run's own errors
+                rec = {"key": j["key"], "params": j["params"], "status": "failed",
+                       "error": f"{type(exc).__name__}: {exc}", "metrics": {}, "wall_time_s": 0.0}
+            _atomic_json(Path(j["record"]), rec)
+            if bar is not None:
+                bar.update(1)
+        for j, r in killed:
+            fut = client.submit(execute, r, pure=False)
+            try:
+                rec = fut.result()
+            except KilledWorker as exc:  # its worker died again with the run alone in flight
                 rec = crashed_record(j, f"KilledWorker: {exc}", 0.0, None, None)
                 rec["host"] = None
-            except Exception as exc:  # noqa: BLE001 - execute() catches the run's own errors
+            except Exception as exc:  # noqa: BLE001
                 rec = {"key": j["key"], "params": j["params"], "status": "failed",
                        "error": f"{type(exc).__name__}: {exc}", "metrics": {}, "wall_time_s": 0.0}
             _atomic_json(Path(j["record"]), rec)
