@@ -137,6 +137,9 @@ def model_vars_c(m: Manifest) -> str:
             parts.append(text)
     if state_def or ei_def:
         parts.append("\n")
+    validate = m.memory.validate if m.memory else None
+    if validate:
+        parts.append(f"int {validate}(const ModelData *m, char *msg, size_t len);\n\n")
     parts += [
         "const ModelInfo model_info = {\n",
         "    .model_name = MODEL_NAME,\n",
@@ -157,7 +160,8 @@ def model_vars_c(m: Manifest) -> str:
         "    .idx_cs_max_step = R_cs_max_step,\n",
         f"    .opaque_size = {f'sizeof({m.memory.type})' if m.memory else '0'},\n",
         f"    .idx_sample_period = {f'R_{m.sample_period}' if m.sample_period else '0'},\n",
-        f"    .sample = {'model_sample' if m.sample_period else 'NULL'}\n",
+        f"    .sample = {'model_sample' if m.sample_period else 'NULL'},\n",
+        f"    .validate_memory = {validate or 'NULL'}\n",
         "};\n",
     ]
     return "".join(parts)

@@ -57,7 +57,7 @@ _MODEL_KEYS = frozenset(
     {"name", "description", "sources", "include", "default_experiment", "author", "version",
      "license", "copyright", "source_lists", "memory", "sample_period"}
 )
-_MEMORY_KEYS = frozenset({"header", "type"})
+_MEMORY_KEYS = frozenset({"header", "type", "validate"})
 _EXPERIMENT_KEYS = frozenset({"start", "stop", "step", "tolerance"})
 _VARIABLE_KEYS = frozenset(
     {"name", "type", "causality", "variability", "unit", "start", "min", "max", "description",
@@ -148,6 +148,9 @@ class Memory:
 
     header: Path
     type: str
+    validate: str | None = None
+    """optional: the model's C function that checks the memory of a restored FMU state
+    (``int f(const ModelData *m, char *msg, size_t len)``, ModelInfo.validate_memory)"""
 
 
 @dataclass(frozen=True)
@@ -628,7 +631,7 @@ def _check_memory(chk: _Checker, raw: object, base: Path) -> Memory | None:
         return None
     table = cast(dict[str, object], raw)
     for key in sorted(set(table) - _MEMORY_KEYS):
-        chk.model(f"memory: unknown key {key!r} (allowed: header, type)")
+        chk.model(f"memory: unknown key {key!r} (allowed: header, type, validate)")
     header, ctype = table.get("header"), table.get("type")
     if not isinstance(ctype, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_ ]*$", ctype):
         chk.model(f"memory: 'type' must be a C type name, got {ctype!r}")
@@ -636,11 +639,16 @@ def _check_memory(chk: _Checker, raw: object, base: Path) -> Memory | None:
     if not isinstance(header, str) or not header.endswith(".h"):
         chk.model(f"memory: 'header' must be a C header file (*.h), got {header!r}")
         return None
+    validate = table.get("validate")
+    if validate is not None and (not isinstance(validate, str)
+                                 or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", validate)):
+        chk.model(f"memory: 'validate' must be a C function name, got {validate!r}")
+        return None
     path = (base / header).resolve()
     if not path.is_file():
         chk.model(f"memory: header {header!r} does not exist ({path})")
         return None
-    return Memory(path, ctype)
+    return Memory(path, ctype, validate)
 
 
 def _check_sample_period(chk: _Checker, name: str, drafts: list[_Draft]) -> None:

@@ -103,6 +103,39 @@ int model_validate(const ModelData *m, char *msg, size_t len)
     return 0;
 }
 
+static int check_window(const sensors_avgdiff *d, const char *name, char *msg, size_t len)
+{
+    if (d->window < 1 || d->window > SENSORS_AVG_MAX) {
+        snprintf(msg, len, "state.%s.window = %d is outside 1..%d (the averaging window)", name,
+                 (int)d->window, SENSORS_AVG_MAX);
+        return 1;
+    }
+    return 0;
+}
+
+/* the memory of a restored FMU state: its copy of the parameters valid, the averaging windows
+   and the gain-schedule phase inside their buffers */
+int model_validate_memory(const ModelData *m, char *msg, size_t len)
+{
+    const ExoAdapterMemory *mem = (const ExoAdapterMemory *)m->opaque;
+    const exo_params *p = &mem->params;
+    int32_t code = exo_params_validate(p);
+    if (code != EXO_PARAM_OK) {
+        snprintf(msg, len, "params: %s (exo_params_validate code %d)", exo_params_describe(code),
+                 (int)code);
+        return 1;
+    }
+    if (check_window(&mem->state.arm_diff, "arm_diff", msg, len) ||
+        check_window(&mem->state.motor_diff, "motor_diff", msg, len))
+        return 1;
+    if (mem->state.gain_phase < 0 || mem->state.gain_phase >= 1000) {
+        snprintf(msg, len, "state.gain_phase = %d is outside 0..999 (gain_update_every - 1)",
+                 (int)mem->state.gain_phase);
+        return 1;
+    }
+    return 0;
+}
+
 void model_evaluate(ModelData *m) { write_outputs(m, &memory(m)->out); }
 
 bool model_event_update(ModelData *m)

@@ -117,6 +117,20 @@ int model_validate(const ModelData *m, char *msg, size_t len)
     return 0;
 }
 
+/* the memory of a restored FMU state: its copy of the parameters valid (mode, trajectory
+   and the coupler constants the step divides by) */
+int model_validate_memory(const ModelData *m, char *msg, size_t len)
+{
+    const VsamcAdapterMemory *mem = (const VsamcAdapterMemory *)m->opaque;
+    int32_t code = vsamc_params_validate(&mem->params);
+    if (code != VSAMC_PARAM_OK) {
+        snprintf(msg, len, "params: %s (vsamc_params_validate code %d)",
+                 vsamc_params_describe(code), (int)code);
+        return 1;
+    }
+    return 0;
+}
+
 void model_evaluate(ModelData *m) { write_outputs(m, memory(m)); }
 
 bool model_event_update(ModelData *m)

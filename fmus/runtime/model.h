@@ -90,6 +90,10 @@ typedef struct {
        sample == NULL for models without a sample period */
     size_t idx_sample_period;
     void (*sample)(ModelData *m);
+    /* optional, for models with a model memory (manifest [model] memory, key validate):
+       checks the memory's internal fields (indices, counters, window lengths) of a restored
+       FMU state, as model_validate_memory below; NULL when the manifest names none */
+    int (*validate_memory)(const ModelData *m, char *msg, size_t len);
 } ModelInfo;
 
 extern const ModelInfo model_info;
@@ -128,5 +132,13 @@ bool model_event_update(ModelData *m);
    at t_k.  model_evaluate must not change the model memory (it may be called any number
    of times between samples). */
 void model_sample(ModelData *m);
+
+/* ---- optional, for models with a model memory (manifest memory = { ..., validate = "f" }) - */
+
+/* The function the manifest names (the controllers: model_validate_memory).  Called on a deserialized FMU state of an initialised instance, before it is accepted: check
+   the model memory's internal fields that index arrays or count (a window length, a phase),
+   so that a corrupted state cannot make the model read or write out of bounds.  Return 0 when
+   valid; otherwise write a message naming the field and its range into msg and return 1. */
+int model_validate_memory(const ModelData *m, char *msg, size_t len);
 
 #endif /* EXO_MODEL_H */

@@ -82,7 +82,13 @@
  *     reference signs of the event indicators: restoring it continues
  *     bit-identically.  The serialized form starts with a header (magic
  *     "EXOFMUST", format version, a hash of the instantiation token, array
- *     sizes, total size) that is checked on deserialization.
+ *     sizes, total size, a 64-bit FNV-1a checksum of the body) that is checked
+ *     on deserialization; the decoded state is then validated
+ *     (validate_fmu_state: parameters and inputs against min/max, finiteness,
+ *     model_validate and the model memory hook) before it replaces anything.
+ *   - Work limits: DoStep refuses more than 1e7 samples or 1e7 internal
+ *     steps of cs_max_step up front, an integration stops after 1e7 internal
+ *     steps, an ME event update refuses a jump of more than 1e7 samples.
  *   - Directional derivatives (and FMI 3.0 adjoint derivatives): unknowns are
  *     outputs or state derivatives, knowns are states, inputs or parameters
  *     (Real).  They are computed inside the FMU by central differences along
@@ -768,6 +774,12 @@ static bool event_update(RtInstance *I, const char *fn, const char *why)
 
 static double sample_period(const RtInstance *I) { return I->m.r[MI->idx_sample_period]; }
 
+/* Work limits of one call: a DoStep (or a Model Exchange time jump) that needs more samples,
+   or a DoStep that needs more internal integrator steps, than this is refused up front (a
+   1e20 s step would otherwise overflow the int64 sample count, a 1e300 s step never end). */
+#define RT_MAX_SAMPLES_PER_CALL 1e7
+#define RT_MAX_INTERNAL_STEPS 1e7
+
 static double sample_instant(const RtInstance *I, int64_t k)
 {
     return I->sample_t0 + (double)k * sample_period(I);
@@ -977,6 +989,13 @@ RtStatus rt_update_discrete_states(RtInstance *I, const char *fn, bool *states_c
     ensure_evaluated(I);
     if (MI->sample && I->kind == RT_MODEL_EXCHANGE &&
         sample_instant(I, I->sample_k) <= I->m.time + sample_tol(I, I->m.time)) {
+        const double ts = sample_period(I);
+        const double n_skip = (I->m.time - sample_instant(I, I->sample_k)) / ts;
+        if (!(n_skip <= RT_MAX_SAMPLES_PER_CALL))
+            return fail(I, "%s: time %.17g s is %.6g sample periods (%s = %.17g s) past the next "
+                           "sample instant %.17g s, more than the limit of %.0f samples per call",
+                        fn, I->m.time, n_skip, real_name(MI->idx_sample_period), ts,
+                        sample_instant(I, I->sample_k), RT_MAX_SAMPLES_PER_CALL);
         run_sample(I);
         rt_log(I, RT_OK, RT_LOG_EVENTS, "%s: sample %lld at t = %.17g", fn,
                (long long)(I->sample_k - 1), I->m.time);
@@ -1109,6 +1128,7 @@ static RtStatus integrate(RtInstance *I, const char *fn, double t, double tend)
                  hmax = I->m.r[MI->idx_cs_max_step];
     double tcur, *ga = I->ei_a, *gb = I->ei_b;
     unsigned long n_events = 0;
+    double n_steps = 0.0;
     size_t j;
 
     for (j = 0; j < nx; j++) I->x[j] = I->m.r[MI->state_index[j]];
@@ -1121,8 +1141,15 @@ static RtStatus integrate(RtInstance *I, const char *fn, double t, double tend)
     while (tcur < tend) {
         double hs = I->h_last > 0.0 ? I->h_last : dopri5_initial_step(&I->ode, rtol, atol, hmax);
         double hnext = hs, hmin = 64.0 * DBL_EPSILON * fmax(1.0, fabs(tcur));
-        int rc = dopri5_step(&I->ode, model_rhs, I, tcur, tend, rtol, atol, hmax, hmin, &hs,
-                             &hnext);
+        int rc;
+        if (++n_steps > RT_MAX_INTERNAL_STEPS) {
+            I->state = RT_ERROR_STATE;
+            I->dirty = true;
+            return fail(I, "%s: more than %.0f internal integrator steps in one step (t = %.17g, "
+                           "step end %.17g)",
+                        fn, RT_MAX_INTERNAL_STEPS, tcur, tend);
+        }
+        rc = dopri5_step(&I->ode, model_rhs, I, tcur, tend, rtol, atol, hmax, hmin, &hs, &hnext);
         if (rc != 0) {
             I->state = RT_ERROR_STATE;
             I->dirty = true;
@@ -1178,6 +1205,10 @@ static RtStatus check_sampled_step(RtInstance *I, const char *fn, double t, doub
     const double tk = sample_instant(I, I->sample_k);
     const double h_tol = 1e-9 * h + 2.0 * DBL_EPSILON * fmax(fabs(t), fabs(t + h));
     const char *name = real_name(MI->idx_sample_period);
+    if (!(h / ts <= RT_MAX_SAMPLES_PER_CALL + 0.5))
+        return fail(I, "%s: communication step %.17g s needs %.6g samples of %s = %.17g s, more "
+                       "than the limit of %.0f samples per DoStep",
+                    fn, h, h / ts, name, ts, RT_MAX_SAMPLES_PER_CALL);
     if (!(n_real >= 1.0) || fabs(h - n_real * ts) > h_tol)
         return fail(I, "%s: communication step %.17g s is not an integer multiple of the sample "
                        "period %s = %.17g s (h/%s = %.12g)",
@@ -1236,6 +1267,10 @@ RtStatus rt_do_step(RtInstance *I, const char *fn, double t, double h)
                        "cs_max_step = %g)",
                     fn, rtol, atol, hmax);
     if (MI->sample && h > 0.0 && check_sampled_step(I, fn, t, h, &n_samples)) return RT_ERROR;
+    if ((MI->n_states > 0 || MI->n_event_indicators > 0) && !(h / hmax <= RT_MAX_INTERNAL_STEPS))
+        return fail(I, "%s: communication step %.17g s needs at least %.6g internal steps of "
+                       "cs_max_step = %.17g s, more than the limit of %.0f per DoStep",
+                    fn, h, h / hmax, hmax, RT_MAX_INTERNAL_STEPS);
     tend = t + h;
     I->m.time = t;
     if (I->discrete_changed) {
@@ -1261,7 +1296,7 @@ RtStatus rt_do_step(RtInstance *I, const char *fn, double t, double h)
 /* FMU state                                                                 */
 
 #define FMU_STATE_MAGIC 0x45584f53u /* "EXOS" */
-#define SERIAL_FORMAT_VERSION 2u
+#define SERIAL_FORMAT_VERSION 3u
 static const char SERIAL_MAGIC[8] = {'E', 'X', 'O', 'F', 'M', 'U', 'S', 'T'};
 
 typedef struct {
@@ -1385,21 +1420,121 @@ RtStatus rt_free_fmu_state(RtInstance *I, const char *fn, void **state)
     return RT_OK;
 }
 
+static void fmu_state_copy(RtFmuState *d, const RtFmuState *s)
+{
+    d->kind = s->kind;
+    d->state = s->state;
+    d->time = s->time;
+    d->h_last = s->h_last;
+    d->last_successful_time = s->last_successful_time;
+    d->start_time = s->start_time;
+    d->dirty = s->dirty;
+    d->discrete_changed = s->discrete_changed;
+    d->sample_k = s->sample_k;
+    d->sample_t0 = s->sample_t0;
+    if (MI->opaque_size) memcpy(d->opaque, s->opaque, MI->opaque_size);
+    if (MI->n_real) memcpy(d->r, s->r, MI->n_real * sizeof(double));
+    if (MI->n_integer) memcpy(d->i, s->i, MI->n_integer * sizeof(int32_t));
+    if (MI->n_boolean) memcpy(d->b, s->b, MI->n_boolean * sizeof(bool));
+    if (MI->n_event_indicators) memcpy(d->ei_sign, s->ei_sign, MI->n_event_indicators);
+}
+
+/* The checks a restored (deserialized) state passes before it may replace anything: the
+   runtime's own fields finite and in range, every parameter, input and continuous state
+   finite and inside its declared min/max, and, once initialised, the model's physical
+   validity (model_validate) and its memory (validate_memory hook: indices, counters). */
+static RtStatus validate_fmu_state(RtInstance *I, const char *fn, const RtFmuState *s)
+{
+    char msg[512] = "";
+    ModelData m;
+    size_t k;
+    const bool initialised = s->state != RT_INSTANTIATED && s->state != RT_INITIALIZATION_MODE;
+    if (!isfinite(s->time) || !isfinite(s->last_successful_time) || !isfinite(s->start_time) ||
+        !isfinite(s->sample_t0))
+        return fail(I, "%s: restored state has a non-finite time (time = %g, start = %g, "
+                       "last step = %g, sample origin = %g)",
+                    fn, s->time, s->start_time, s->last_successful_time, s->sample_t0);
+    if (!(s->h_last >= 0.0) || !isfinite(s->h_last))
+        return fail(I, "%s: restored state has an invalid integrator step size %g", fn,
+                    s->h_last);
+    if (s->sample_k < 0)
+        return fail(I, "%s: restored state has a negative sample index %lld", fn,
+                    (long long)s->sample_k);
+    for (k = 0; k < MI->n_variables; k++) {
+        const ModelVariable *v = &MI->variables[k];
+        double x;
+        if (v->causality != MODEL_CAUSALITY_PARAMETER && v->causality != MODEL_CAUSALITY_INPUT &&
+            !v->is_state)
+            continue;
+        if (v->type == MODEL_REAL)
+            x = s->r[v->index];
+        else if (v->type == MODEL_INTEGER)
+            x = (double)s->i[v->index];
+        else
+            continue;
+        if (!isfinite(x))
+            return fail(I, "%s: restored state has %s = %g, not a finite number", fn, v->name, x);
+        if (v->is_state && v->causality != MODEL_CAUSALITY_PARAMETER &&
+            v->causality != MODEL_CAUSALITY_INPUT)
+            continue; /* a state: finite is enough */
+        if ((v->has_min && x < v->min) || (v->has_max && x > v->max))
+            return fail(I, "%s: restored state has %s = %.17g outside [%g, %g]", fn, v->name, x,
+                        v->has_min ? v->min : -HUGE_VAL, v->has_max ? v->max : HUGE_VAL);
+    }
+    if (!initialised) return RT_OK;
+    if (MI->sample) {
+        const double ts = s->r[MI->idx_sample_period];
+        if (!(ts > 0.0) || !isfinite(ts))
+            return fail(I, "%s: restored state has the sample period %s = %g s", fn,
+                        real_name(MI->idx_sample_period), ts);
+    }
+    m.time = s->time;
+    m.r = s->r;
+    m.i = s->i;
+    m.b = s->b;
+    m.opaque = s->opaque;
+    if (model_validate(&m, msg, sizeof msg) != 0) {
+        msg[sizeof msg - 1] = '\0';
+        return fail(I, "%s: restored state has invalid parameters: %s", fn, msg);
+    }
+    if (MI->validate_memory && MI->validate_memory(&m, msg, sizeof msg) != 0) {
+        msg[sizeof msg - 1] = '\0';
+        return fail(I, "%s: restored state has invalid model memory: %s", fn, msg);
+    }
+    return RT_OK;
+}
+
 /* serialized layout (native byte order):
    header: magic[8], u32 format version, u32 interface, u64 token hash,
-           u64 n_real, n_integer, n_boolean, n_event_indicators, opaque_size, u64 total size
+           u64 n_real, n_integer, n_boolean, n_event_indicators, opaque_size, u64 total size,
+           u64 checksum (FNV-1a 64 over the body)
    body:   i32 state, u8 dirty, u8 discrete_changed, f64 time, h_last,
            last_successful_time, start_time, i64 sample_k, f64 sample_t0,
            f64 r[], i32 i[], u8 b[], i8 ei_sign[], u8 opaque[opaque_size] */
-#define SERIAL_HEADER (8 + 4 + 4 + 8 + 6 * 8)
+#define SERIAL_HEADER (8 + 4 + 4 + 8 + 7 * 8)
+
+#define FNV1A64_OFFSET 1469598103934665603ull
+#define FNV1A64_PRIME 1099511628211ull
 
 static uint64_t token_hash(void)
 {
-    uint64_t h = 1469598103934665603ull; /* FNV-1a */
+    uint64_t h = FNV1A64_OFFSET; /* FNV-1a */
     const char *p;
     for (p = MI->instantiation_token; *p; p++) {
         h ^= (unsigned char)*p;
-        h *= 1099511628211ull;
+        h *= FNV1A64_PRIME;
+    }
+    return h;
+}
+
+/* 64-bit FNV-1a of n bytes */
+static uint64_t fnv1a64(const unsigned char *p, size_t n)
+{
+    uint64_t h = FNV1A64_OFFSET;
+    size_t k;
+    for (k = 0; k < n; k++) {
+        h ^= p[k];
+        h *= FNV1A64_PRIME;
     }
     return h;
 }
@@ -1434,7 +1569,7 @@ RtStatus rt_serialize(RtInstance *I, const char *fn, const void *state, unsigned
                       size_t size)
 {
     const RtFmuState *s = (const RtFmuState *)state;
-    unsigned char *p = bytes;
+    unsigned char *p = bytes, *sum_at;
     uint32_t u32;
     uint64_t u64;
     int32_t st;
@@ -1463,6 +1598,9 @@ RtStatus rt_serialize(RtInstance *I, const char *fn, const void *state, unsigned
     p = put(p, &u64, 8);
     u64 = serial_size();
     p = put(p, &u64, 8);
+    sum_at = p;
+    u64 = 0;
+    p = put(p, &u64, 8); /* checksum, filled in below */
     st = (int32_t)s->state;
     p = put(p, &st, 4);
     flag = s->dirty;
@@ -1483,6 +1621,8 @@ RtStatus rt_serialize(RtInstance *I, const char *fn, const void *state, unsigned
     }
     for (k = 0; k < MI->n_event_indicators; k++) p = put(p, &s->ei_sign[k], 1);
     if (MI->opaque_size) p = put(p, s->opaque, MI->opaque_size);
+    u64 = fnv1a64(bytes + SERIAL_HEADER, (size_t)(p - (bytes + SERIAL_HEADER)));
+    (void)put(sum_at, &u64, 8);
     return RT_OK;
 }
 
@@ -1492,10 +1632,10 @@ RtStatus rt_deserialize(RtInstance *I, const char *fn, const unsigned char *byte
     const unsigned char *p = bytes;
     char magic[8];
     uint32_t version, kind;
-    uint64_t hash, nr, ni, nb, nz, no, total;
+    uint64_t hash, nr, ni, nb, nz, no, total, sum;
     int32_t st;
     unsigned char flag;
-    RtFmuState *s;
+    RtFmuState *s, *old;
     size_t k;
     if (rt_check_ptr(I, fn, bytes, "serializedState") || rt_check_ptr(I, fn, state, "FMUstate"))
         return RT_ERROR;
@@ -1521,22 +1661,25 @@ RtStatus rt_deserialize(RtInstance *I, const char *fn, const unsigned char *byte
     p = get(p, &nz, 8);
     p = get(p, &no, 8);
     p = get(p, &total, 8);
+    p = get(p, &sum, 8);
     if (nr != MI->n_real || ni != MI->n_integer || nb != MI->n_boolean ||
         nz != MI->n_event_indicators || no != MI->opaque_size)
         return fail(I, "%s: serialized sizes do not match the model", fn);
     if (total != serial_size() || size != serial_size())
         return fail(I, "%s: serialized state has %zu bytes, expected %zu", fn, size,
                     serial_size());
+    if (fnv1a64(bytes + SERIAL_HEADER, size - SERIAL_HEADER) != sum)
+        return fail(I, "%s: serialized state is corrupt (checksum mismatch over its %zu body "
+                       "bytes)",
+                    fn, size - SERIAL_HEADER);
     p = get(p, &st, 4);
     if (st < 0 || st >= (int32_t)RT_N_STATES)
         return fail(I, "%s: serialized state has an invalid mode %d", fn, (int)st);
-    s = (RtFmuState *)*state;
-    if (s) {
-        if (check_fmu_state(I, fn, s)) return RT_ERROR;
-    } else {
-        s = fmu_state_new(I);
-        if (!s) return fail(I, "%s: out of memory", fn);
-    }
+    old = (RtFmuState *)*state;
+    if (old && check_fmu_state(I, fn, old)) return RT_ERROR;
+    /* decoded into a fresh state and validated before anything is replaced */
+    s = fmu_state_new(I);
+    if (!s) return fail(I, "%s: out of memory", fn);
     s->kind = I->kind;
     s->state = (RtState)st;
     p = get(p, &flag, 1);
@@ -1562,6 +1705,15 @@ RtStatus rt_deserialize(RtInstance *I, const char *fn, const unsigned char *byte
     }
     if (MI->opaque_size) p = get(p, s->opaque, MI->opaque_size);
     (void)p;
+    if (validate_fmu_state(I, fn, s)) {
+        fmu_state_free(I, s);
+        return RT_ERROR;
+    }
+    if (old) {
+        fmu_state_copy(old, s);
+        fmu_state_free(I, s);
+        s = old;
+    }
     *state = s;
     return RT_OK;
 }
