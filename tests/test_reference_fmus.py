@@ -574,30 +574,20 @@ bool model_event_update(ModelData *m)
 
 
 @pytest.fixture(scope="module")
-def failing_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    from codegen.build import build_fmus
-    from tests.models import write_manifest
+def failing_fmus(build_test_fmus) -> dict[str, Path]:
+    from tests.models import manifest_text, real_var
 
-    root = tmp_path_factory.mktemp("failing_fmu")
-    src = root / "FailsAt"
-    src.mkdir()
-    (src / "model.c").write_text(FAIL_C)
-
-    def real(name: str, causality: str, description: str, **kw: Any) -> dict[str, Any]:
-        return {"name": name, "type": "Real", "causality": causality,
-                "variability": kw.pop("variability", "continuous"), "unit": "1",
-                "description": description, **kw}
-
-    write_manifest(src, {"name": "FailsAt", "description": "x' = -x until t_fail (test)",
-                         "sources": ["model.c"]}, [
-        real("x", "output", "state x", start=1.0, state=True),
-        real("der_x", "local", "dx/dt (NaN after t_fail)", derivative_of="x"),
-        real("t_fail", "parameter", "time after which the derivative is NaN",
-             variability="fixed", start=0.5),
-    ])
-    out = root / "build"
-    build_fmus([str(src / "manifest.toml")], out=out)
-    return {v: out / "fmus" / f"fmi{v}" / "FailsAt.fmu" for v in ("2", "3")}
+    manifest = manifest_text(
+        {"name": "FailsAt", "description": "x' = -x until t_fail (test)",
+         "sources": ["model.c"]}, [
+            real_var("x", "output", "state x", start=1.0, state=True),
+            real_var("der_x", "local", "dx/dt (NaN after t_fail)", derivative_of="x"),
+            real_var("t_fail", "parameter", "time after which the derivative is NaN",
+                     variability="fixed", start=0.5),
+        ])
+    fmus = build_test_fmus("failing_fmu", {"FailsAt": {"model.c": FAIL_C,
+                                                       "manifest.toml": manifest}})
+    return fmus["FailsAt"]
 
 
 # CS: the FMU's own integrator fails inside the step from 0.5; ME: the derivative call returns
